@@ -1,0 +1,32 @@
+# Two commands do everything on a fresh machine:
+#   make demo   -> runs the default scenario, writes out/demo/ (playback.html, plots, summary.json)
+#   make test   -> runs the test suite (ruff + pytest, notebooks included)
+PYTHON ?= python3
+VENV ?= .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: demo paper test lint clean
+
+$(STAMP): pyproject.toml
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/drake-safety run diagrams/planar_clear.yaml --out out/demo
+
+paper: $(STAMP)
+	$(BIN)/drake-safety paper --out out/paper
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS); rc=$$?; \
+	  if [ $$rc -eq 5 ]; then echo "pytest: no tests collected"; exit 0; fi; exit $$rc
+
+clean:
+	rm -rf out

@@ -1,0 +1,64 @@
+"""The ``drake-safety`` command line: ``paper``, ``run``, ``diagram``, ``bench``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+
+def _cmd_paper(args) -> int:
+    from drake_safety.danger import PRESETS
+    from drake_safety.paper_1d import write_paper_figures
+
+    s = write_paper_figures(args.out, params=PRESETS[args.params], km=args.km)
+    print(f"wrote fig2_li_vs_di.png, fig3_phase_portrait.png, fig4_time_trajectory.png, "
+          f"paper_1d.json to {args.out}")
+    print(json.dumps({"fig2": {k: s["fig2"][k] for k in ("di_closest_approach_m",
+                                                         "li_closest_approach_m")},
+                      "stability": s["stability"]}, indent=2))
+    return 0
+
+
+def _cmd_bench(args) -> int:
+    from drake_safety.bench import run_benchmarks
+
+    results = run_benchmarks(quick=args.quick)
+    print(json.dumps(results, indent=2))
+    if args.out:
+        with open(args.out, "w") as f:
+            json.dump(results, f, indent=2)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="drake-safety",
+        description="Real-time safety for human-robot interaction (Kulić & Croft) on Drake.",
+    )
+    sub = p.add_subparsers(dest="command", required=True)
+
+    paper = sub.add_parser("paper", help="the 1-D point-robot figures 2-4 and paper_1d.json")
+    paper.add_argument("--out", default="out/paper", help="output folder (default out/paper)")
+    paper.add_argument("--params", default="table1", choices=["table1", "table2"])
+    paper.add_argument("--km", type=float, default=25.0, help="virtual-force gain Km [N]")
+    paper.set_defaults(func=_cmd_paper)
+
+    bench = sub.add_parser("bench", help="timings, reported as ratios measured in one run")
+    bench.add_argument("--quick", action="store_true", help="fewer repetitions")
+    bench.add_argument("--out", help="also write the results to this JSON file")
+    bench.set_defaults(func=_cmd_bench)
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileNotFoundError) as e:
+        print(f"drake-safety {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,398 @@
+"""Scenario schema: dataclasses that mirror the YAML files in diagrams/ one to one.
+
+``LoadScenario(filename=... | data=..., overrides=[...])`` parses with Drake's
+``yaml_load_typed`` (unknown keys are errors), applies ``--set key.path=value`` overrides and
+validates every range, raising ``ScenarioError`` that names the file and the field.
+
+Defaults live here, in the dataclasses; a scenario file only states what differs.
+"""
+
+import dataclasses
+import math
+import pathlib
+import typing
+from dataclasses import field
+
+import yaml
+from pydrake.common.yaml import yaml_load_typed
+
+from drake_safety.danger import DangerParams
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be loaded or is impossible; the message names file and field."""
+
+
+@dataclasses.dataclass
+class RobotConfig:
+    """The arm: model, sphere sets, initial configuration."""
+
+    model_url: str = "package://drake_safety/planar_3dof.sdf"
+    spheres_url: str = "package://drake_safety/planar_3dof.spheres.yaml"
+    initial_q: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+
+
+@dataclasses.dataclass
+class TaskConfig:
+    """The nominal task: joint-space waypoints [rad] reached at the given times [s].
+
+    The nominal trajectory is a cubic spline with zero end velocities through the waypoints.
+    The goal is the last waypoint.
+    """
+
+    waypoints: list[list[float]] = field(
+        default_factory=lambda: [[0.0, 0.0, 0.0], [math.pi / 2, 0.0, 0.0]]
+    )
+    times: list[float] = field(default_factory=lambda: [0.0, 4.0])
+    goal_tolerance_rad: float = 0.02
+    #: Speed scale of a replanned trajectory: duration = max joint distance / this [rad/s].
+    replan_speed_rad_s: float = 0.5
+
+
+@dataclasses.dataclass
+class HumanBodyConfig:
+    """One obstacle (a person's body part or an object): a sphere or a capsule.
+
+    The body's reference point follows ``positions`` [m, world] reached at ``times`` [s]; each
+    segment between two keyframes is a minimum-jerk (quintic) move that starts and stops at
+    rest, so "moves 0.5 m up from rest, stopping halfway through" is two keyframes. Before the
+    first and after the last keyframe the body holds still.
+
+    A capsule is ``length`` long along ``axis`` (centred on the reference point) and is made of
+    spheres for perception (``sphere_count``, 0 = chosen from the length).
+    """
+
+    name: str = "obstacle"
+    shape: str = "sphere"  # "sphere" | "capsule"
+    radius: float = 0.2
+    length: float = 0.0
+    axis: list[float] = field(default_factory=lambda: [0.0, 0.0, 1.0])
+    sphere_count: int = 0
+    positions: list[list[float]] = field(default_factory=lambda: [[0.0, 0.0, 0.0]])
+    times: list[float] = field(default_factory=lambda: [0.0])
+    rgba: list[float] = field(default_factory=lambda: [0.9, 0.6, 0.4, 0.6])
+
+
+@dataclasses.dataclass
+class PerceptionConfig:
+    """What the robot sees of the obstacles (``SpherePerception``)."""
+
+    rate_hz: float = 1000.0
+    latency_s: float = 0.0
+    noise_std_m: float = 0.0
+    radius_inflation_m: float = 0.0
+    seed: int = 0
+    #: Perception older than this (measured against the control clock) is a fault [s].
+    stale_timeout_s: float = 0.05
+
+
+@dataclasses.dataclass
+class SafetyConfig:
+    """Danger index (eqs 1-6, Table 1 by default) and the virtual-force planner (eqs 7-10)."""
+
+    enabled: bool = True
+    d_min: float = 0.4
+    d_max: float = 0.8
+    v_min: float = -0.2
+    v_max: float = 1.0
+    i_max: float = 1.0
+    threshold: float = 0.3
+    #: Virtual-force gain Km [N m] (eqs 7, 8).
+    km: float = 20.0
+    #: Joint damping B [N m s/rad] of eq (10) when no critical point acts on a joint.
+    damping: float = 20.0
+    #: Extra damping [N m s/rad] added to eqs (7)/(8) (a documented extension, DESIGN.md).
+    extra_damping: float = 2.0
+    #: Critical points act on joints only above this DI; None = the threshold DI_t.
+    activation: float | None = None
+    #: Joint acceleration limit of the safety trajectory [rad/s^2] (scalar for all joints).
+    max_acceleration: float = 20.0
+    #: Joint velocity limit scale (fraction of the model's limits) for the safety trajectory.
+    velocity_limit_scale: float = 1.0
+    #: Cap on the effective mass at a critical point [kg] (inertia.py).
+    effective_mass_cap_kg: float = 20.0
+    #: |dd/dq_j| below this [m/rad] means joint j cannot move the point: skipped.
+    min_distance_gradient: float = 1e-3
+    #: Time all DI < DI_t with the arm at rest before a replan is requested [s].
+    hold_time_s: float = 0.5
+    #: Joint speed below which the arm counts as at rest [rad/s].
+    rest_speed_rad_s: float = 0.02
+    #: Evade-then-replan attempts before holding at the safest place (no livelock).
+    max_replans: int = 3
+
+    def danger_params(self) -> DangerParams:
+        return DangerParams(self.d_min, self.d_max, self.v_min, self.v_max, self.i_max,
+                            self.threshold)
+
+
+@dataclasses.dataclass
+class ControllerConfig:
+    """PID gains per joint (Drake's PidController), plus gravity compensation."""
+
+    kp: list[float] = field(default_factory=lambda: [400.0, 250.0, 100.0])
+    ki: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    kd: list[float] = field(default_factory=lambda: [40.0, 25.0, 10.0])
+    gravity_compensation: bool = True
+
+
+@dataclasses.dataclass
+class SimulationConfig:
+    duration_s: float = 8.0
+    #: Discrete MultibodyPlant step [s].
+    time_step: float = 1e-3
+    #: Control (danger evaluation, planner) period [s]: 1 kHz in the paper.
+    control_period: float = 1e-3
+
+
+@dataclasses.dataclass
+class VisualizationConfig:
+    #: Meshcat publish period [s] (~30 Hz, decoupled from the 1 kHz control rate).
+    publish_period: float = 1.0 / 30.0
+    show_spheres: bool = True
+    show_critical_points: bool = True
+
+
+@dataclasses.dataclass
+class Scenario:
+    """A complete diagram to simulate. Mirrors a file in diagrams/."""
+
+    name: str = "scenario"
+    description: str = ""
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    task: TaskConfig = field(default_factory=TaskConfig)
+    humans: list[HumanBodyConfig] = field(default_factory=list)
+    perception: PerceptionConfig = field(default_factory=PerceptionConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    simulation: SimulationConfig = field(default_factory=SimulationConfig)
+    visualization: VisualizationConfig = field(default_factory=VisualizationConfig)
+
+
+# ----------------------------------------------------------------------------------- loading
+
+
+def _dataclass_of(tp):
+    """The dataclass type inside tp (tp itself, list[tp], Optional[tp]) or None."""
+    if dataclasses.is_dataclass(tp):
+        return tp, False
+    if typing.get_origin(tp) is list:
+        (arg,) = typing.get_args(tp)
+        if dataclasses.is_dataclass(arg):
+            return arg, True
+    return None, False
+
+
+def _type_name(tp) -> str:
+    return getattr(tp, "__name__", str(tp))
+
+
+def _check_scalar(value, tp, path, where):
+    """Type errors named with the field (yaml_load_typed's own messages do not name it)."""
+    args = typing.get_args(tp)
+    if type(None) in args:
+        if value is None:
+            return
+        (tp,) = [a for a in args if a is not type(None)]
+    origin = typing.get_origin(tp)
+    if origin is list:
+        if not isinstance(value, list):
+            raise ScenarioError(f"{where}: '{path}' must be a list, got {value!r}")
+        (item,) = typing.get_args(tp)
+        for k, v in enumerate(value):
+            _check_scalar(v, item, f"{path}[{k}]", where)
+        return
+    ok = {
+        float: lambda v: isinstance(v, (int, float)) and not isinstance(v, bool),
+        int: lambda v: isinstance(v, int) and not isinstance(v, bool),
+        bool: lambda v: isinstance(v, bool),
+        str: lambda v: isinstance(v, str),
+    }.get(tp)
+    if ok is not None and not ok(value):
+        raise ScenarioError(f"{where}: '{path}' must be {_type_name(tp)}, got {value!r}")
+
+
+def _check_keys(data, schema, path, where):
+    """Unknown keys are errors, named with their full dotted path."""
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{where}: '{path or '<top>'}' must be a mapping, got {data!r}")
+    hints = typing.get_type_hints(schema)
+    for key, value in data.items():
+        full = f"{path}.{key}" if path else str(key)
+        if key not in hints:
+            known = ", ".join(sorted(hints))
+            raise ScenarioError(f"{where}: unknown key '{full}' (known here: {known})")
+        sub, is_list = _dataclass_of(hints[key])
+        if sub is None:
+            _check_scalar(value, hints[key], full, where)
+            continue
+        if is_list:
+            if not isinstance(value, list):
+                raise ScenarioError(f"{where}: '{full}' must be a list, got {value!r}")
+            for k, item in enumerate(value):
+                _check_keys(item, sub, f"{full}[{k}]", where)
+        else:
+            _check_keys(value, sub, full, where)
+
+
+def _apply_override(data: dict, assignment: str, where: str):
+    if "=" not in assignment:
+        raise ScenarioError(f"{where}: override '{assignment}' is not of the form key.path=value")
+    key, text = assignment.split("=", 1)
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ScenarioError(f"{where}: override '{assignment}': bad value: {e}") from None
+    node = data
+    parts = key.strip().split(".")
+    for part in parts[:-1]:
+        if isinstance(node, list):
+            node = node[int(part)]
+        else:
+            node = node.setdefault(part, {})
+    last = parts[-1]
+    if isinstance(node, list):
+        node[int(last)] = value
+    else:
+        node[last] = value
+
+
+def LoadScenario(filename=None, data: str | None = None, overrides=()) -> Scenario:
+    """Load and validate a scenario from a YAML file or a YAML string.
+
+    Args:
+        filename: path, or a built-in scenario name (see ``resources.resolve_scenario_path``).
+        data: YAML text (instead of ``filename``).
+        overrides: ``"key.path=value"`` strings applied on top (values parsed as YAML), e.g.
+            ``"safety.threshold=0.5"`` or ``"humans.0.radius=0.25"``.
+
+    Raises:
+        ScenarioError: malformed YAML, unknown keys, wrong types, impossible values; the message
+            names the file (or "<data>") and the field.
+    """
+    if (filename is None) == (data is None):
+        raise ValueError("give exactly one of filename= or data=")
+    if filename is not None:
+        from drake_safety.resources import resolve_scenario_path
+
+        path = resolve_scenario_path(filename)
+        where = str(path)
+        text = pathlib.Path(path).read_text()
+    else:
+        where, text = "<data>", data
+    try:
+        raw = yaml.safe_load(text)
+    except yaml.YAMLError as e:
+        raise ScenarioError(f"{where}: malformed YAML: {e}") from None
+    raw = {} if raw is None else raw
+    for assignment in overrides:
+        try:
+            _apply_override(raw, assignment, where)
+        except (IndexError, ValueError, TypeError, AttributeError) as e:
+            if isinstance(e, ScenarioError):
+                raise
+            raise ScenarioError(f"{where}: override '{assignment}': {e}") from None
+    _check_keys(raw, Scenario, "", where)
+    if filename is not None and "name" not in raw:
+        raw["name"] = pathlib.Path(where).stem
+    try:
+        scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(raw))
+    except (RuntimeError, TypeError, ValueError) as e:
+        raise ScenarioError(f"{where}: {e}") from None
+    ValidateScenario(scenario, where)
+    return scenario
+
+
+# -------------------------------------------------------------------------------- validation
+
+
+def _require(cond: bool, where: str, name: str, message: str):
+    if not cond:
+        raise ScenarioError(f"{where}: {name} {message}")
+
+
+def _finite(values) -> bool:
+    return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
+
+
+def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | None = None):
+    """Range checks that the types alone cannot express. Raises ScenarioError."""
+    n = len(s.robot.initial_q) if num_joints is None else num_joints
+    _require(_finite(s.robot.initial_q), where, "robot.initial_q", "must be finite numbers")
+    _require(len(s.robot.initial_q) == n, where, "robot.initial_q", f"must have {n} entries")
+    t = s.task
+    _require(len(t.waypoints) >= 1, where, "task.waypoints", "needs at least one waypoint")
+    _require(len(t.waypoints) == len(t.times), where, "task.times",
+             f"must have one time per waypoint ({len(t.waypoints)}), got {len(t.times)}")
+    for k, w in enumerate(t.waypoints):
+        _require(len(w) == n and _finite(w), where, f"task.waypoints[{k}]",
+                 f"must be {n} finite joint angles")
+    _require(_finite(t.times) and all(b > a for a, b in zip(t.times, t.times[1:], strict=False)),
+             where, "task.times", "must be finite and strictly increasing")
+    _require(t.goal_tolerance_rad > 0, where, "task.goal_tolerance_rad", "must be > 0")
+    _require(t.replan_speed_rad_s > 0, where, "task.replan_speed_rad_s", "must be > 0")
+    names = [h.name for h in s.humans]
+    _require(len(set(names)) == len(names), where, "humans[*].name", "must be unique")
+    for k, h in enumerate(s.humans):
+        f = f"humans[{k}]"
+        _require(h.shape in ("sphere", "capsule"), where, f"{f}.shape",
+                 f"must be 'sphere' or 'capsule', got {h.shape!r}")
+        _require(_finite([h.radius]) and h.radius > 0, where, f"{f}.radius", "must be > 0")
+        _require(_finite([h.length]) and h.length >= 0, where, f"{f}.length", "must be >= 0")
+        _require(h.shape != "capsule" or h.length > 0, where, f"{f}.length",
+                 "must be > 0 for a capsule")
+        _require(len(h.axis) == 3 and _finite(h.axis) and math.hypot(*h.axis) > 1e-9, where,
+                 f"{f}.axis", "must be a non-zero 3-vector")
+        _require(h.sphere_count >= 0, where, f"{f}.sphere_count", "must be >= 0")
+        _require(len(h.positions) == len(h.times) and len(h.times) >= 1, where, f"{f}.times",
+                 "must have one time per position (at least one)")
+        for j, p in enumerate(h.positions):
+            _require(len(p) == 3 and _finite(p), where, f"{f}.positions[{j}]",
+                     "must be a finite 3-vector")
+        _require(_finite(h.times)
+                 and all(b > a for a, b in zip(h.times, h.times[1:], strict=False)),
+                 where, f"{f}.times", "must be finite and strictly increasing")
+        _require(len(h.rgba) == 4 and all(0 <= c <= 1 for c in h.rgba), where, f"{f}.rgba",
+                 "must be 4 numbers in [0, 1]")
+    p = s.perception
+    _require(_finite([p.rate_hz]) and p.rate_hz > 0, where, "perception.rate_hz", "must be > 0")
+    _require(_finite([p.latency_s]) and p.latency_s >= 0, where, "perception.latency_s",
+             "must be >= 0")
+    _require(_finite([p.noise_std_m]) and p.noise_std_m >= 0, where, "perception.noise_std_m",
+             "must be >= 0")
+    _require(_finite([p.radius_inflation_m]) and p.radius_inflation_m >= 0, where,
+             "perception.radius_inflation_m", "must be >= 0")
+    _require(_finite([p.stale_timeout_s]) and p.stale_timeout_s > 0, where,
+             "perception.stale_timeout_s", "must be > 0")
+    _require(p.stale_timeout_s > p.latency_s + 1.0 / p.rate_hz, where,
+             "perception.stale_timeout_s",
+             "must exceed latency_s + 1/rate_hz, or every measurement would be stale")
+    sf = s.safety
+    try:
+        sf.danger_params()
+    except ValueError as e:
+        raise ScenarioError(f"{where}: safety: {e}".replace("DangerParams.", "safety.")) from None
+    for name in ("km", "damping", "max_acceleration", "velocity_limit_scale",
+                 "effective_mass_cap_kg", "min_distance_gradient", "hold_time_s",
+                 "rest_speed_rad_s"):
+        v = getattr(sf, name)
+        _require(_finite([v]) and v > 0, where, f"safety.{name}", f"must be > 0, got {v}")
+    _require(_finite([sf.extra_damping]) and sf.extra_damping >= 0, where,
+             "safety.extra_damping", "must be >= 0")
+    _require(sf.activation is None or (_finite([sf.activation]) and sf.activation >= 0), where,
+             "safety.activation", "must be >= 0 (or null for the threshold)")
+    _require(sf.velocity_limit_scale <= 1.0, where, "safety.velocity_limit_scale", "must be <= 1")
+    _require(sf.max_replans >= 0, where, "safety.max_replans", "must be >= 0")
+    c = s.controller
+    for name in ("kp", "ki", "kd"):
+        g = getattr(c, name)
+        _require(len(g) == n and _finite(g) and all(x >= 0 for x in g), where,
+                 f"controller.{name}", f"must be {n} finite numbers >= 0")
+    sim = s.simulation
+    _require(_finite([sim.duration_s]) and sim.duration_s > 0, where, "simulation.duration_s",
+             "must be > 0")
+    _require(_finite([sim.time_step]) and sim.time_step > 0, where, "simulation.time_step",
+             "must be > 0")
+    _require(_finite([sim.control_period]) and sim.control_period > 0, where,
+             "simulation.control_period", "must be > 0")
+    _require(s.visualization.publish_period > 0, where, "visualization.publish_period",
+             "must be > 0")

@@ -1,0 +1,185 @@
+"""Sets of spheres and the critical-point search (paper section II.C, "set of spheres").
+
+Pure NumPy, vectorised over sphere pairs: no Python loop touches a pair.
+
+Conventions (DESIGN.md): a critical point exists for each (robot link, obstacle) pair; it is the
+closest pair (robot sphere on that link, obstacle sphere), with
+
+    d   = |c_r - c_h| - r_r - r_h            signed surface distance (negative: penetration)
+    u   = (c_h - c_r) / |c_h - c_r|          unit vector robot -> obstacle
+    p_r = c_r + r_r u                         the robot point (on the robot sphere's surface)
+    p_h = c_h - r_h u                         the obstacle point
+
+and the approach velocity v = (v_r - v_h) . u is positive when they close (eq 3's convention).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+#: Centres closer than this have no defined direction; u falls back to +z (world up).
+COINCIDENT_CENTRES_M = 1e-9
+_FALLBACK_U = np.array([0.0, 0.0, 1.0])
+
+
+def _frozen_array(name, value, shape_tail, dtype=float) -> np.ndarray:
+    a = np.array(value, dtype=dtype, copy=True)
+    if a.ndim == 1 and shape_tail == (3,) and a.size == 0:
+        a = a.reshape(0, 3)
+    if a.shape[1:] != shape_tail or a.ndim != 1 + len(shape_tail):
+        raise ValueError(f"SphereSet.{name} must have shape (N, {', '.join(map(str, shape_tail))})"
+                         .replace(", )", ")") + f", got {a.shape}")
+    a.setflags(write=False)
+    return a
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class SphereSet:
+    """What perception delivers: obstacle spheres in the world frame W.
+
+    Attributes:
+        p_WC: (N, 3) sphere centres [m].
+        radii: (N,) radii [m], >= 0.
+        v_WC: (N, 3) centre velocities [m/s].
+        obstacle_ids: (N,) integer id of the obstacle (person or object) each sphere belongs to.
+        stamp: time [s] the measurement refers to (for staleness checks).
+    """
+
+    p_WC: np.ndarray
+    radii: np.ndarray
+    v_WC: np.ndarray
+    obstacle_ids: np.ndarray
+    stamp: float = 0.0
+
+    def __post_init__(self):
+        p = _frozen_array("p_WC", self.p_WC, (3,))
+        n = p.shape[0]
+        r = _frozen_array("radii", self.radii, ())
+        v = _frozen_array("v_WC", self.v_WC, (3,))
+        ids = _frozen_array("obstacle_ids", self.obstacle_ids, (), dtype=np.int64)
+        for name, a in (("radii", r), ("v_WC", v), ("obstacle_ids", ids)):
+            if a.shape[0] != n:
+                raise ValueError(f"SphereSet.{name} has {a.shape[0]} rows; p_WC has {n}")
+        for name, a in (("p_WC", p), ("radii", r), ("v_WC", v)):
+            if not np.isfinite(a).all():
+                raise ValueError(f"SphereSet.{name} contains NaN or inf")
+        if (r < 0).any():
+            raise ValueError("SphereSet.radii must be >= 0")
+        if not np.isfinite(self.stamp):
+            raise ValueError(f"SphereSet.stamp must be finite, got {self.stamp}")
+        object.__setattr__(self, "p_WC", p)
+        object.__setattr__(self, "radii", r)
+        object.__setattr__(self, "v_WC", v)
+        object.__setattr__(self, "obstacle_ids", ids)
+        object.__setattr__(self, "stamp", float(self.stamp))
+
+    @staticmethod
+    def empty(stamp: float = 0.0) -> SphereSet:
+        return SphereSet(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)), np.zeros(0, int), stamp)
+
+    def __len__(self) -> int:
+        return self.radii.shape[0]
+
+    @property
+    def unique_obstacles(self) -> np.ndarray:
+        return np.unique(self.obstacle_ids)
+
+
+def pairwise_distances(p_A, r_A, p_B, r_B) -> np.ndarray:
+    """Signed surface distances |c_a - c_b| - r_a - r_b, shape (len(A), len(B))."""
+    p_A = np.asarray(p_A, float).reshape(-1, 3)
+    p_B = np.asarray(p_B, float).reshape(-1, 3)
+    centre = np.linalg.norm(p_A[:, None, :] - p_B[None, :, :], axis=2)
+    return centre - np.asarray(r_A, float)[:, None] - np.asarray(r_B, float)[None, :]
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CriticalPoints:
+    """One row per (robot link, obstacle) pair, sorted by (link, obstacle).
+
+    Attributes:
+        link: (M,) robot link index.
+        obstacle: (M,) obstacle id.
+        robot_sphere: (M,) index into the robot spheres of the closest robot sphere.
+        obstacle_sphere: (M,) index into the SphereSet of the closest obstacle sphere.
+        distance: (M,) signed surface distance d [m].
+        u: (M, 3) unit vector robot -> obstacle.
+        p_robot: (M, 3) robot point p_r on the robot sphere surface [m].
+        p_obstacle: (M, 3) obstacle point p_h [m].
+        v_obstacle: (M, 3) velocity of the obstacle sphere [m/s].
+    """
+
+    link: np.ndarray
+    obstacle: np.ndarray
+    robot_sphere: np.ndarray
+    obstacle_sphere: np.ndarray
+    distance: np.ndarray
+    u: np.ndarray
+    p_robot: np.ndarray
+    p_obstacle: np.ndarray
+    v_obstacle: np.ndarray
+
+    def __len__(self) -> int:
+        return self.distance.shape[0]
+
+
+def find_critical_points(
+    p_WR, r_R, link_of_sphere, obstacles: SphereSet
+) -> CriticalPoints:
+    """The closest (robot sphere, obstacle sphere) pair for every (link, obstacle) pair.
+
+    Args:
+        p_WR: (N_r, 3) robot sphere centres in the world [m].
+        r_R: (N_r,) robot sphere radii [m].
+        link_of_sphere: (N_r,) link index of each robot sphere.
+        obstacles: the perceived obstacle spheres.
+    """
+    p_WR = np.asarray(p_WR, float).reshape(-1, 3)
+    r_R = np.asarray(r_R, float).reshape(-1)
+    link_of_sphere = np.asarray(link_of_sphere, np.int64).reshape(-1)
+    n_r, n_h = p_WR.shape[0], len(obstacles)
+    if n_r == 0 or n_h == 0:
+        z = np.zeros(0, np.int64)
+        z3 = np.zeros((0, 3))
+        return CriticalPoints(z, z, z, z, np.zeros(0), z3, z3, z3, z3)
+
+    delta = obstacles.p_WC[None, :, :] - p_WR[:, None, :]  # (N_r, N_h, 3), robot -> obstacle
+    centre = np.linalg.norm(delta, axis=2)
+    d = centre - r_R[:, None] - obstacles.radii[None, :]
+
+    # Group every pair by (link, obstacle) and keep the smallest d in each group.
+    links, link_idx = np.unique(link_of_sphere, return_inverse=True)
+    obs, obs_idx = np.unique(obstacles.obstacle_ids, return_inverse=True)
+    group = (link_idx[:, None] * len(obs) + obs_idx[None, :]).ravel()
+    order = np.lexsort((d.ravel(), group))
+    _, first = np.unique(group[order], return_index=True)
+    best = order[first]
+    i_r, i_h = np.unravel_index(best, d.shape)
+
+    dist_c = centre[i_r, i_h]
+    u = np.where(
+        (dist_c > COINCIDENT_CENTRES_M)[:, None],
+        delta[i_r, i_h] / np.maximum(dist_c, COINCIDENT_CENTRES_M)[:, None],
+        _FALLBACK_U,
+    )
+    p_robot = p_WR[i_r] + r_R[i_r, None] * u
+    p_obstacle = obstacles.p_WC[i_h] - obstacles.radii[i_h, None] * u
+    return CriticalPoints(
+        link=link_of_sphere[i_r],
+        obstacle=obstacles.obstacle_ids[i_h],
+        robot_sphere=i_r.astype(np.int64),
+        obstacle_sphere=i_h.astype(np.int64),
+        distance=d[i_r, i_h],
+        u=u,
+        p_robot=p_robot,
+        p_obstacle=p_obstacle,
+        v_obstacle=obstacles.v_WC[i_h],
+    )
+
+
+def approach_velocity(v_robot_points, v_obstacle, u) -> np.ndarray:
+    """v = (v_r - v_h) . u: positive when robot point and obstacle close on each other."""
+    return np.einsum("ij,ij->i", np.asarray(v_robot_points) - np.asarray(v_obstacle),
+                     np.asarray(u))
