@@ -84,6 +84,9 @@ class PerceptionConfig:
     seed: int = 0
     #: Perception older than this (measured against the control clock) is a fault [s].
     stale_timeout_s: float = 0.05
+    #: Fault injection: [start, end] time windows [s] in which perception delivers nothing
+    #: new (the robot's view goes stale), e.g. [[2.0, 2.5]].
+    dropouts: list[list[float]] = field(default_factory=list)
 
 
 @dataclasses.dataclass
@@ -363,6 +366,9 @@ def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | N
              "perception.radius_inflation_m", "must be >= 0")
     _require(_finite([p.stale_timeout_s]) and p.stale_timeout_s > 0, where,
              "perception.stale_timeout_s", "must be > 0")
+    for k, w in enumerate(p.dropouts):
+        _require(len(w) == 2 and _finite(w) and w[1] > w[0], where, f"perception.dropouts[{k}]",
+                 "must be [start, end] with end > start")
     _require(p.stale_timeout_s > p.latency_s + 1.0 / p.rate_hz, where,
              "perception.stale_timeout_s",
              "must exceed latency_s + 1/rate_hz, or every measurement would be stale")
