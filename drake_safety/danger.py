@@ -28,6 +28,9 @@ import numpy as np
 
 #: Default clamp for eq (1) at contact or penetration (metres).
 DEFAULT_CONTACT_FLOOR_M = 1e-3
+#: Approach velocities are clipped to this in eq (3) so f_V stays finite [m/s] (no physical
+#: robot or person approaches faster; it only guards against overflow to inf and 0 * inf).
+MAX_APPROACH_VELOCITY_MPS = 1e6
 
 
 @dataclasses.dataclass(frozen=True)
@@ -135,12 +138,14 @@ def distance_factor(d, p: DangerParams):
 def velocity_factor(v, p: DangerParams):
     """f_V of eq (3), with k_V of eq (4). v [m/s] is positive when closing.
 
-    v = +inf is refused (an unbounded factor); v = -inf gives 0.
+    v is clipped to ``MAX_APPROACH_VELOCITY_MPS`` so the factor stays finite; v = +inf is
+    refused (an unbounded factor); v = -inf gives 0.
     """
     v = _as_checked_array("approach velocity v", v)
     if np.isposinf(v).any():
         raise ValueError("approach velocity v is +inf; the danger index would be unbounded")
-    f = p.k_v * (np.where(v >= p.v_min, v, p.v_min) - p.v_min) ** 2
+    vc = np.clip(v, p.v_min, MAX_APPROACH_VELOCITY_MPS)
+    f = p.k_v * (vc - p.v_min) ** 2
     return _result(np.where(v >= p.v_min, f, 0.0))
 
 
@@ -153,9 +158,15 @@ def inertia_factor(i, p: DangerParams):
 
 
 def danger_index(d, v, i, p: DangerParams):
-    """DI = f_D(d) f_V(v) f_I(i), eq (6). Zero unless all three factors are non-zero."""
-    return _result(
-        np.asarray(distance_factor(d, p))
-        * np.asarray(velocity_factor(v, p))
-        * np.asarray(inertia_factor(i, p))
-    )
+    """DI = f_D(d) f_V(v) f_I(i), eq (6). Zero unless all three factors are non-zero.
+
+    The product is taken only where every factor is non-zero (so an overflowing factor never
+    meets a zero one as 0 * inf = NaN) and is capped at the largest finite float.
+    """
+    f_d = np.asarray(distance_factor(d, p))
+    f_v = np.asarray(velocity_factor(v, p))
+    f_i = np.asarray(inertia_factor(i, p))
+    nonzero = (f_d > 0) & (f_v > 0) & (f_i > 0)
+    with np.errstate(over="ignore"):
+        di = np.where(nonzero, f_d * f_v * f_i, 0.0)
+    return _result(np.minimum(di, np.finfo(float).max))

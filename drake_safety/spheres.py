@@ -45,6 +45,10 @@ class SphereSet:
         v_WC: (N, 3) centre velocities [m/s].
         obstacle_ids: (N,) integer id of the obstacle (person or object) each sphere belongs to.
         stamp: time [s] the measurement refers to (for staleness checks).
+        validate: when True (the default) NaN/inf values, negative radii or a non-finite
+            stamp raise ValueError. A perception driver that must pass a raw measurement on
+            may build it with validate=False; consumers then call ``problems()`` (the safety
+            planner does, and stops the arm on any problem).
     """
 
     p_WC: np.ndarray
@@ -52,8 +56,21 @@ class SphereSet:
     v_WC: np.ndarray
     obstacle_ids: np.ndarray
     stamp: float = 0.0
+    validate: dataclasses.InitVar[bool] = True
 
-    def __post_init__(self):
+    def problems(self) -> list[str]:
+        """What makes this set unusable (empty list: it is valid)."""
+        out = []
+        for name in ("p_WC", "radii", "v_WC"):
+            if not np.isfinite(getattr(self, name)).all():
+                out.append(f"SphereSet.{name} contains NaN or inf")
+        if (self.radii < 0).any():
+            out.append("SphereSet.radii must be >= 0")
+        if not np.isfinite(self.stamp):
+            out.append(f"SphereSet.stamp must be finite, got {self.stamp}")
+        return out
+
+    def __post_init__(self, validate: bool):
         p = _frozen_array("p_WC", self.p_WC, (3,))
         n = p.shape[0]
         r = _frozen_array("radii", self.radii, ())
@@ -62,18 +79,15 @@ class SphereSet:
         for name, a in (("radii", r), ("v_WC", v), ("obstacle_ids", ids)):
             if a.shape[0] != n:
                 raise ValueError(f"SphereSet.{name} has {a.shape[0]} rows; p_WC has {n}")
-        for name, a in (("p_WC", p), ("radii", r), ("v_WC", v)):
-            if not np.isfinite(a).all():
-                raise ValueError(f"SphereSet.{name} contains NaN or inf")
-        if (r < 0).any():
-            raise ValueError("SphereSet.radii must be >= 0")
-        if not np.isfinite(self.stamp):
-            raise ValueError(f"SphereSet.stamp must be finite, got {self.stamp}")
         object.__setattr__(self, "p_WC", p)
         object.__setattr__(self, "radii", r)
         object.__setattr__(self, "v_WC", v)
         object.__setattr__(self, "obstacle_ids", ids)
         object.__setattr__(self, "stamp", float(self.stamp))
+        if validate:
+            problems = self.problems()
+            if problems:
+                raise ValueError("; ".join(problems))
 
     @staticmethod
     def empty(stamp: float = 0.0) -> SphereSet:

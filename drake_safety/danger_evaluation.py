@@ -1,0 +1,212 @@
+"""Danger at a robot state: critical points, effective inertia and DI for every (link, obstacle).
+
+``DangerEvaluation`` is the evaluation code shared by the ``DangerEvaluator`` system (measured
+and planned states) and by the ``SafetyPlanner`` (its own commanded state while evasive), so the
+trigger and the evasive motion always see the same numbers (DESIGN.md, data flow).
+
+For each critical point (spheres.py) at robot state x = [q; v]:
+
+    J_p              translational Jacobian of the robot point p_r (3 x n), from the plant
+    v                = (J_p v - v_h) . u                 approach velocity (eq 3's v)
+    I_CP = m_u       = 1 / (u^T J_p M^-1 J_p^T u)        effective mass (inertia.py; eq 5)
+    DI               = f_D(d) f_V(v) f_I(m_u)            eq (6)
+    dd/dq            = -u^T J_p                          how each joint moves the point away
+
+The last row is what the planner uses to decide each joint's push direction (eqs 7, 8).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.multibody.tree import JacobianWrtVariable
+
+from drake_safety.danger import DangerParams, distance_factor, inertia_factor, velocity_factor
+from drake_safety.inertia import DEFAULT_EFFECTIVE_MASS_CAP_KG, effective_masses
+from drake_safety.robot_spheres import RobotSpheres
+from drake_safety.spheres import SphereSet, approach_velocity, find_critical_points
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class DangerReport:
+    """Every critical point at one robot state, and the maximum danger index.
+
+    Rows are (link, obstacle) pairs (M of them). ``problems`` is non-empty when the inputs were
+    unusable (NaN state, invalid spheres): then there are no rows and the report must not be
+    taken as "safe" (the safety planner stops the arm).
+
+    Attributes:
+        time: context time of the evaluation [s].
+        link: (M,) index into ``link_names``.
+        obstacle: (M,) obstacle id.
+        p_robot, p_obstacle: (M, 3) the closest points on robot and obstacle spheres [m, W].
+        u: (M, 3) unit vectors robot -> obstacle.
+        distance: (M,) d [m].
+        approach_velocity: (M,) v [m/s], positive when closing.
+        effective_mass: (M,) I_CP [kg].
+        f_d, f_v, f_i: (M,) the factors of eqs (1), (3), (5).
+        di: (M,) danger index, eq (6).
+        distance_gradient: (M, n) dd/dq [m/rad].
+        link_names: names of the robot bodies carrying spheres.
+        problems: why the report is invalid (empty when valid).
+    """
+
+    time: float
+    link: np.ndarray
+    obstacle: np.ndarray
+    p_robot: np.ndarray
+    p_obstacle: np.ndarray
+    u: np.ndarray
+    distance: np.ndarray
+    approach_velocity: np.ndarray
+    effective_mass: np.ndarray
+    f_d: np.ndarray
+    f_v: np.ndarray
+    f_i: np.ndarray
+    di: np.ndarray
+    distance_gradient: np.ndarray
+    link_names: tuple[str, ...] = ()
+    problems: tuple[str, ...] = ()
+
+    @property
+    def valid(self) -> bool:
+        return not self.problems
+
+    @property
+    def max_di(self) -> float:
+        """The largest DI (0 with no critical points)."""
+        return float(self.di.max()) if self.di.size else 0.0
+
+    @property
+    def min_distance(self) -> float:
+        """The smallest critical-point distance (inf with none) [m]."""
+        return float(self.distance.min()) if self.distance.size else float("inf")
+
+    def __len__(self) -> int:
+        return self.di.shape[0]
+
+    @staticmethod
+    def empty(num_velocities: int, time: float = 0.0, link_names=(), problems=()):
+        z = np.zeros(0)
+        zi = np.zeros(0, np.int64)
+        z3 = np.zeros((0, 3))
+        return DangerReport(time, zi, zi, z3, z3, z3, z, z, z, z, z, z, z,
+                            np.zeros((0, num_velocities)), tuple(link_names), tuple(problems))
+
+
+class DangerEvaluation:
+    """Evaluates the danger index of a MultibodyPlant arm against a SphereSet.
+
+    Holds its own scratch plant context (positions and velocities are set on every call, so it
+    carries no state between calls). Not thread-safe: give each system its own instance.
+
+    Args:
+        plant: the finalized arm plant (its velocities are the arm's joints).
+        robot_spheres: sphere sets on the arm's bodies.
+        params: danger-index parameters.
+        effective_mass_cap: cap on I_CP [kg] (inertia.py).
+        model_instance: the arm's model instance (default: looked up by the spheres' model name,
+            else bodies are found by name alone).
+    """
+
+    def __init__(self, plant, robot_spheres: RobotSpheres, params: DangerParams,
+                 effective_mass_cap: float = DEFAULT_EFFECTIVE_MASS_CAP_KG,
+                 model_instance=None):
+        self.plant = plant
+        self.params = params
+        self.spheres = robot_spheres
+        self.cap = float(effective_mass_cap)
+        self.nq = plant.num_positions()
+        self.nv = plant.num_velocities()
+        if model_instance is None and robot_spheres.model_name and plant.HasModelInstanceNamed(
+            robot_spheres.model_name
+        ):
+            model_instance = plant.GetModelInstanceByName(robot_spheres.model_name)
+        self.bodies = []
+        for name in robot_spheres.body_names:
+            if model_instance is None:
+                if not plant.HasBodyNamed(name):
+                    raise ValueError(f"the plant has no body named {name!r} (robot spheres)")
+                self.bodies.append(plant.GetBodyByName(name))
+            else:
+                if not plant.HasBodyNamed(name, model_instance):
+                    raise ValueError(f"model {robot_spheres.model_name!r} has no body {name!r}")
+                self.bodies.append(plant.GetBodyByName(name, model_instance))
+        self.frames = [b.body_frame() for b in self.bodies]
+        self.world = plant.world_frame()
+        self.link_names = tuple(robot_spheres.body_names)
+        self._context = plant.CreateDefaultContext()
+        self._sphere_rows = [np.flatnonzero(robot_spheres.link_of_sphere == k)
+                             for k in range(len(self.bodies))]
+        self._p_WS = np.zeros((robot_spheres.num_spheres, 3))
+
+    def set_state(self, q, v) -> None:
+        self.plant.SetPositions(self._context, q)
+        self.plant.SetVelocities(self._context, v)
+
+    def robot_sphere_centres(self, q) -> np.ndarray:
+        """(N, 3) world centres p_WS of the robot spheres at configuration q."""
+        self.plant.SetPositions(self._context, q)
+        return self._world_centres().copy()
+
+    def _world_centres(self) -> np.ndarray:
+        for k, body in enumerate(self.bodies):
+            X_WB = self.plant.EvalBodyPoseInWorld(self._context, body)
+            rows = self._sphere_rows[k]
+            self._p_WS[rows] = (X_WB.rotation().matrix() @ self.spheres.p_BS[rows].T).T \
+                + X_WB.translation()
+        return self._p_WS
+
+    def mass_matrix(self, q) -> np.ndarray:
+        self.plant.SetPositions(self._context, q)
+        return self.plant.CalcMassMatrix(self._context)
+
+    def evaluate(self, q, v, obstacles: SphereSet, time: float = 0.0,
+                 with_mass_matrix: bool = False):
+        """The DangerReport at state (q, v); with_mass_matrix also returns M(q)."""
+        q = np.asarray(q, float)
+        v = np.asarray(v, float)
+        problems = []
+        if q.shape != (self.nq,) or v.shape != (self.nv,):
+            problems.append(f"state has shape {q.shape}+{v.shape}, expected ({self.nq},)+"
+                            f"({self.nv},)")
+        elif not (np.isfinite(q).all() and np.isfinite(v).all()):
+            problems.append("robot state contains NaN or inf")
+        problems += obstacles.problems()
+        if problems:
+            report = DangerReport.empty(self.nv, time, self.link_names, problems)
+            return (report, None) if with_mass_matrix else report
+
+        self.set_state(q, v)
+        cps = find_critical_points(self._world_centres(), self.spheres.radii,
+                                   self.spheres.link_of_sphere, obstacles)
+        M = self.plant.CalcMassMatrix(self._context) if (with_mass_matrix or len(cps)) else None
+        if len(cps) == 0:
+            report = DangerReport.empty(self.nv, time, self.link_names)
+            return (report, M) if with_mass_matrix else report
+
+        J = np.zeros((len(cps), 3, self.nv))
+        for k in np.unique(cps.link):
+            rows = np.flatnonzero(cps.link == k)
+            X_BW = self.plant.EvalBodyPoseInWorld(self._context, self.bodies[k]).inverse()
+            p_BQ = X_BW.multiply(cps.p_robot[rows].T)  # (3, k)
+            Jk = self.plant.CalcJacobianTranslationalVelocity(
+                self._context, JacobianWrtVariable.kV, self.frames[k], p_BQ, self.world,
+                self.world)
+            J[rows] = Jk.reshape(len(rows), 3, self.nv)
+        v_robot = J @ v
+        vel = approach_velocity(v_robot, cps.v_obstacle, cps.u)
+        m_u = effective_masses(J, M, cps.u, self.cap)
+        p = self.params
+        f_d = np.asarray(distance_factor(cps.distance, p), float).reshape(-1)
+        f_v = np.asarray(velocity_factor(vel, p), float).reshape(-1)
+        f_i = np.asarray(inertia_factor(m_u, p), float).reshape(-1)
+        report = DangerReport(
+            time=float(time), link=cps.link, obstacle=cps.obstacle, p_robot=cps.p_robot,
+            p_obstacle=cps.p_obstacle, u=cps.u, distance=cps.distance,
+            approach_velocity=vel, effective_mass=m_u, f_d=f_d, f_v=f_v, f_i=f_i,
+            di=f_d * f_v * f_i, distance_gradient=-np.einsum("ki,kij->kj", cps.u, J),
+            link_names=self.link_names,
+        )
+        return (report, M) if with_mass_matrix else report

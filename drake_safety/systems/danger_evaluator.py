@@ -1,0 +1,49 @@
+"""DangerEvaluator: robot state + perceived SphereSet -> DangerReport (eqs 1-6 per critical point).
+
+A thin system around ``DangerEvaluation``. The diagram uses two: one on the measured state and
+one on the task planner's proposed next state (the paper's trigger looks at both).
+"""
+
+from __future__ import annotations
+
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
+from drake_safety.spheres import SphereSet
+
+
+class DangerEvaluator(LeafSystem):
+    """Input ports: ``state`` ([q; qdot], 2n), ``obstacles`` (SphereSet).
+    Output ports: ``report`` (DangerReport), ``max_danger_index`` (1), ``min_distance`` (1, the
+    smallest critical-point distance as perceived; 1e3 m with no obstacles)."""
+
+    def __init__(self, evaluation: DangerEvaluation):
+        super().__init__()
+        self._evaluation = evaluation
+        n = evaluation.nv
+        self._nq = evaluation.nq
+        self.state_input = self.DeclareVectorInputPort("state", evaluation.nq + n)
+        self.obstacles_input = self.DeclareAbstractInputPort(
+            "obstacles", AbstractValue.Make(SphereSet.empty()))
+        self.report_output = self.DeclareAbstractOutputPort(
+            "report", lambda: AbstractValue.Make(DangerReport.empty(n)), self._calc_report,
+            prerequisites_of_calc={self.all_input_ports_ticket(), self.time_ticket()})
+        self.max_danger_index_output = self.DeclareVectorOutputPort(
+            "max_danger_index", 1, self._calc_max,
+            prerequisites_of_calc={self.report_output.ticket()})
+        self.min_distance_output = self.DeclareVectorOutputPort(
+            "min_distance", 1, self._calc_min_distance,
+            prerequisites_of_calc={self.report_output.ticket()})
+
+    def _calc_report(self, context, output):
+        x = self.state_input.Eval(context)
+        obstacles = self.obstacles_input.Eval(context)
+        output.set_value(self._evaluation.evaluate(x[: self._nq], x[self._nq:], obstacles,
+                                                   context.get_time()))
+
+    def _calc_max(self, context, output: BasicVector):
+        output.SetAtIndex(0, self.report_output.Eval(context).max_di)
+
+    def _calc_min_distance(self, context, output: BasicVector):
+        output.SetAtIndex(0, min(self.report_output.Eval(context).min_distance, 1e3))

@@ -1,0 +1,237 @@
+"""SpherePerception: rate, latency, noise, inflation, velocity estimate, dropouts."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import SceneGraph
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+
+from drake_safety.scenario import HumanBodyConfig, PerceptionConfig
+from drake_safety.spheres import SphereSet
+from drake_safety.systems.human_bodies import HumanBodies
+from drake_safety.systems.sphere_perception import NO_SAMPLE_STAMP, SpherePerception
+
+MOVING = HumanBodyConfig(name="walker", radius=0.2,
+                         positions=[[1.0, 0.0, 0.0], [0.0, 1.0, 0.5]], times=[0.0, 0.5])
+
+
+class _ScriptedSpheres(LeafSystem):
+    """Outputs ``script(t)`` (a SphereSet) on a port named true_spheres."""
+
+    def __init__(self, script):
+        super().__init__()
+        self._script = script
+        self.true_spheres_output = self.DeclareAbstractOutputPort(
+            "true_spheres", lambda: AbstractValue.Make(SphereSet.empty()),
+            lambda context, output: output.set_value(self._script(context.get_time())),
+            prerequisites_of_calc={self.time_ticket()})
+
+
+class _Rig:
+    """A source (HumanBodies or scripted) feeding a SpherePerception, run by a Simulator."""
+
+    def __init__(self, config: PerceptionConfig, humans=None, script=None):
+        builder = DiagramBuilder()
+        if script is None:
+            scene_graph = builder.AddSystem(SceneGraph())
+            self.source = builder.AddSystem(HumanBodies(humans, scene_graph))
+            builder.Connect(self.source.geometry_pose_output,
+                            scene_graph.get_source_pose_port(self.source.source_id()))
+        else:
+            self.source = builder.AddSystem(_ScriptedSpheres(script))
+        self.perception = builder.AddSystem(SpherePerception(config))
+        builder.Connect(self.source.true_spheres_output, self.perception.true_spheres_input)
+        self.diagram = builder.Build()
+        self.simulator = Simulator(self.diagram)
+        self.context = self.perception.GetMyContextFromRoot(self.simulator.get_mutable_context())
+        self.simulator.Initialize()
+
+    def at(self, t: float) -> SphereSet:
+        if t > self.simulator.get_context().get_time():
+            self.simulator.AdvanceTo(t)
+        return self.perception.perceived_spheres_output.Eval(self.context)
+
+
+def _constant_velocity(p0, v, radii=None):
+    p0 = np.atleast_2d(np.asarray(p0, float))
+    v = np.atleast_2d(np.asarray(v, float))
+    r = np.full(len(p0), 0.1) if radii is None else np.asarray(radii, float)
+    ids = np.arange(len(p0))
+    return lambda t: SphereSet(p0 + v * t, r, np.broadcast_to(v, p0.shape), ids, t)
+
+
+def test_ports_and_sample_period():
+    perception = SpherePerception(PerceptionConfig(rate_hz=250.0))
+    assert perception.sample_period == pytest.approx(0.004)
+    assert perception.GetInputPort("true_spheres") is perception.true_spheres_input
+    assert perception.GetOutputPort("perceived_spheres") is perception.perceived_spheres_output
+
+
+def test_first_sample_is_valid_at_t0():
+    rig = _Rig(PerceptionConfig(), humans=[MOVING])
+    out = rig.at(0.0)
+    assert out.stamp == 0.0
+    np.testing.assert_allclose(out.p_WC, [[1.0, 0.0, 0.0]])
+    np.testing.assert_array_equal(out.v_WC, 0.0)
+    rig.at(0.001)
+    assert len(rig.perception.get_state(rig.context).samples) == 1  # latency 0: one kept
+
+
+def test_rate_holds_the_sample_between_ticks():
+    rig = _Rig(PerceptionConfig(rate_hz=100.0), humans=[MOVING])
+    truth = rig.source.true_spheres_at
+    for k in range(1, 120):
+        t = 0.001 * k
+        out = rig.at(t)
+        stamp = 0.01 * np.floor(t / 0.01 + 1e-6)
+        assert out.stamp == pytest.approx(stamp, abs=1e-12)
+        np.testing.assert_allclose(out.p_WC, truth(out.stamp).p_WC, atol=1e-12)
+        assert len(out) == 1
+
+
+def test_latency_delays_the_output():
+    latency = 0.025
+    rig = _Rig(PerceptionConfig(rate_hz=1000.0, latency_s=latency), humans=[MOVING])
+    for t in (0.0, 0.01, 0.024):
+        out = rig.at(t)
+        assert len(out) == 0 and out.stamp == NO_SAMPLE_STAMP
+    for t in (0.025, 0.0255, 0.1, 0.3, 0.6):
+        out = rig.at(t)
+        expected = 0.001 * np.floor((t - latency) / 0.001 + 1e-6)
+        assert out.stamp == pytest.approx(expected, abs=1e-12)
+        np.testing.assert_allclose(out.p_WC, rig.source.true_spheres_at(expected).p_WC,
+                                   atol=1e-12)
+        # The buffer holds only what the latency needs.
+        assert len(rig.perception.get_state(rig.context).samples) <= latency * 1000 + 2
+
+
+def test_noise_statistics_and_determinism():
+    std, seed = 0.01, 42
+    humans = [HumanBodyConfig(name="wall", shape="capsule", radius=0.05, length=1.0,
+                              sphere_count=100, positions=[[0.5, 0.2, 0.3]])]
+    config = PerceptionConfig(rate_hz=1000.0, noise_std_m=std, seed=seed)
+    rig = _Rig(config, humans=humans)
+    truth = rig.source.true_spheres_at(0.0)
+    errors = []
+    for k in range(50):
+        out = rig.at(0.001 * k)
+        assert out.stamp == pytest.approx(0.001 * k, abs=1e-12)
+        # Exactly the documented stream: default_rng([seed, tick]).
+        expected = np.random.default_rng([seed, k]).normal(0.0, std, size=(100, 3))
+        np.testing.assert_allclose(out.p_WC - truth.p_WC, expected, atol=1e-14)
+        errors.append(out.p_WC - truth.p_WC)
+    errors = np.array(errors)  # 15000 draws
+    assert errors.std() == pytest.approx(std, rel=0.03)
+    assert abs(errors.mean()) < 3 * std / np.sqrt(errors.size)
+    # Independent per axis and per sample: no correlation between successive samples.
+    assert abs(np.corrcoef(errors[1:].ravel(), errors[:-1].ravel())[0, 1]) < 0.05
+    # Another run with the same seed is identical, another seed differs.
+    again = _Rig(config, humans=humans)
+    np.testing.assert_array_equal(again.at(0.02).p_WC, rig.perception.measure(
+        truth, 0.02, 20, None).p_WC)
+    other = _Rig(PerceptionConfig(rate_hz=1000.0, noise_std_m=std, seed=seed + 1),
+                 humans=humans)
+    assert not np.allclose(other.at(0.02).p_WC, again.at(0.02).p_WC)
+
+
+def test_radius_inflation():
+    humans = [MOVING, HumanBodyConfig(name="arm", shape="capsule", radius=0.05, length=0.3,
+                                      positions=[[0.0, 0.0, 1.0]])]
+    rig = _Rig(PerceptionConfig(radius_inflation_m=0.03), humans=humans)
+    out = rig.at(0.01)
+    np.testing.assert_allclose(out.radii, rig.source.true_spheres_at(0.01).radii + 0.03)
+    np.testing.assert_array_equal(out.obstacle_ids, rig.source.true_spheres_at(0.0).obstacle_ids)
+
+
+def test_velocity_estimate_of_constant_velocity_motion():
+    v = np.array([[0.3, -0.2, 0.1], [0.0, 0.0, -1.0]])
+    rig = _Rig(PerceptionConfig(rate_hz=500.0),
+               script=_constant_velocity([[1, 0, 0], [0, 1, 0]], v))
+    assert np.array_equal(rig.at(0.0).v_WC, np.zeros((2, 3)))  # first sample: no estimate
+    for t in (0.002, 0.01, 0.1):
+        np.testing.assert_allclose(rig.at(t).v_WC, v, atol=1e-9)
+
+
+def test_velocity_estimate_tracks_a_minimum_jerk_motion():
+    rig = _Rig(PerceptionConfig(rate_hz=1000.0), humans=[MOVING])
+    motion = rig.source.motions[0]
+    for t in (0.1, 0.25, 0.4):
+        out = rig.at(t)
+        # A backward difference estimates the velocity half a sample earlier.
+        np.testing.assert_allclose(out.v_WC[0], motion.velocity(t - 0.0005), atol=2e-5)
+
+
+def test_velocity_estimate_ignores_true_velocities():
+    # The scripted source lies about its velocities: the estimate must not read them.
+    def script(t):
+        return SphereSet([[t, 0.0, 0.0]], [0.1], [[50.0, 50.0, 50.0]], [0], t)
+
+    rig = _Rig(PerceptionConfig(rate_hz=1000.0), script=script)
+    np.testing.assert_allclose(rig.at(0.01).v_WC, [[1.0, 0.0, 0.0]], atol=1e-9)
+
+
+def test_a_change_of_spheres_resets_the_velocity():
+    one = _constant_velocity([[0, 0, 0]], [[1.0, 0, 0]])
+    two = _constant_velocity([[0, 0, 0], [0, 1, 0]], [[1.0, 0, 0], [0, 1.0, 0]])
+
+    def script(t):
+        return one(t) if t < 0.0495 else two(t)
+
+    rig = _Rig(PerceptionConfig(rate_hz=1000.0), script=script)
+    np.testing.assert_allclose(rig.at(0.049).v_WC, [[1.0, 0, 0]], atol=1e-9)
+    out = rig.at(0.05)
+    assert len(out) == 2
+    np.testing.assert_array_equal(out.v_WC, 0.0)
+    np.testing.assert_allclose(rig.at(0.051).v_WC, [[1.0, 0, 0], [0, 1.0, 0]], atol=1e-9)
+
+
+def test_dropout_makes_the_stamp_age():
+    config = PerceptionConfig(rate_hz=1000.0, dropouts=[[0.02, 0.05]])
+    script = _constant_velocity([[0, 0, 0]], [[2.0, 0, 0]])
+    rig = _Rig(config, script=script)
+    assert rig.at(0.019).stamp == pytest.approx(0.019)
+    for t in (0.02, 0.03, 0.0499):
+        out = rig.at(t)
+        assert out.stamp == pytest.approx(0.019)  # ages: t - stamp grows through the window
+        np.testing.assert_allclose(out.p_WC, [[2 * 0.019, 0, 0]], atol=1e-12)
+    out = rig.at(0.05)  # the window is [start, end): a sample at its end is taken
+    assert out.stamp == pytest.approx(0.05)
+    # The first sample after it differences against the last one before it, over the gap.
+    np.testing.assert_allclose(out.v_WC, [[2.0, 0, 0]], atol=1e-9)
+    assert rig.perception.in_dropout(0.02) and not rig.perception.in_dropout(0.05)
+
+
+def test_dropout_at_start_outputs_no_sample():
+    rig = _Rig(PerceptionConfig(dropouts=[[0.0, 0.01]]), humans=[MOVING])
+    out = rig.at(0.005)
+    assert len(out) == 0 and out.stamp == NO_SAMPLE_STAMP
+    assert rig.at(0.01).stamp == pytest.approx(0.01)
+
+
+def test_empty_input():
+    rig = _Rig(PerceptionConfig(noise_std_m=0.01, radius_inflation_m=0.02), humans=[])
+    for t in (0.0, 0.005):
+        out = rig.at(t)
+        assert len(out) == 0 and out.stamp == pytest.approx(t)
+
+
+def test_long_run_is_cheap_and_bounded():
+    rig = _Rig(PerceptionConfig(rate_hz=1000.0, latency_s=0.01, noise_std_m=0.002),
+               humans=[MOVING])
+    out = rig.at(1.0)
+    assert out.stamp == pytest.approx(0.99)
+    assert len(rig.perception.get_state(rig.context).samples) <= 12
+
+
+@pytest.mark.parametrize("field, value", [
+    ("rate_hz", 0.0), ("rate_hz", float("nan")), ("latency_s", -0.1), ("noise_std_m", -1.0),
+    ("radius_inflation_m", -0.01), ("seed", -1), ("dropouts", [[1.0, 0.5]]),
+    ("dropouts", [[1.0]]),
+])
+def test_invalid_config(field, value):
+    config = PerceptionConfig(**{field: value})
+    with pytest.raises(ValueError, match=field):
+        SpherePerception(config)
