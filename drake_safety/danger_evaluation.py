@@ -86,6 +86,11 @@ class DangerReport:
     def __len__(self) -> int:
         return self.di.shape[0]
 
+    def __deepcopy__(self, memo):
+        # Immutable (frozen, read-only arrays by convention): contexts may share one instance.
+        # Drake deep-copies abstract state on every unrestricted update; this keeps it cheap.
+        return self
+
     @staticmethod
     def empty(num_velocities: int, time: float = 0.0, link_names=(), problems=()):
         z = np.zeros(0)

@@ -112,8 +112,9 @@ class SafetyConfig:
     max_acceleration: float = 20.0
     #: Joint velocity limit scale (fraction of the model's limits) for the safety trajectory.
     velocity_limit_scale: float = 1.0
-    #: Cap on the effective mass at a critical point [kg] (inertia.py).
-    effective_mass_cap_kg: float = 20.0
+    #: Cap on the effective mass at a critical point [kg] (inertia.py); None = the total mass
+    #: of the arm's moving links (a point backed by the fixed base cannot be moved anyway).
+    effective_mass_cap_kg: float | None = None
     #: |dd/dq_j| below this [m/rad] means joint j cannot move the point: skipped.
     min_distance_gradient: float = 1e-3
     #: Time all DI < DI_t with the arm at rest before a replan is requested [s].
@@ -377,9 +378,11 @@ def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | N
         sf.danger_params()
     except ValueError as e:
         raise ScenarioError(f"{where}: safety: {e}".replace("DangerParams.", "safety.")) from None
+    _require(sf.effective_mass_cap_kg is None or (_finite([sf.effective_mass_cap_kg])
+                                                   and sf.effective_mass_cap_kg > 0),
+             where, "safety.effective_mass_cap_kg", "must be > 0 (or null)")
     for name in ("km", "damping", "max_acceleration", "velocity_limit_scale",
-                 "effective_mass_cap_kg", "min_distance_gradient", "hold_time_s",
-                 "rest_speed_rad_s"):
+                 "min_distance_gradient", "hold_time_s", "rest_speed_rad_s"):
         v = getattr(sf, name)
         _require(_finite([v]) and v > 0, where, f"safety.{name}", f"must be > 0, got {v}")
     _require(_finite([sf.extra_damping]) and sf.extra_damping >= 0, where,

@@ -31,7 +31,12 @@ class _ScriptedSpheres(LeafSystem):
 
 
 class _Rig:
-    """A source (HumanBodies or scripted) feeding a SpherePerception, run by a Simulator."""
+    """A source (HumanBodies or scripted) feeding a SpherePerception, run by a Simulator.
+
+    ``at(t)`` advances the simulator to t and evaluates the output. Samples due exactly at t are
+    not taken yet (Drake handles the events at t in the next step), so most queries below are
+    half a period after a tick.
+    """
 
     def __init__(self, config: PerceptionConfig, humans=None, script=None):
         builder = DiagramBuilder()
@@ -80,11 +85,36 @@ def test_first_sample_is_valid_at_t0():
     assert len(rig.perception.get_state(rig.context).samples) == 1  # latency 0: one kept
 
 
+def test_a_tick_sees_the_previous_sample():
+    # Drake's simultaneous updates: at t = 5 ms exactly the 5 ms sample is still pending.
+    rig = _Rig(PerceptionConfig(rate_hz=1000.0), humans=[MOVING])
+    assert rig.at(0.005).stamp == pytest.approx(0.004)
+    rig.simulator.AdvancePendingEvents()
+    assert rig.perception.perceived_spheres_output.Eval(rig.context).stamp == pytest.approx(0.005)
+
+
+def test_manual_stepping_with_forced_events():
+    perception = SpherePerception(PerceptionConfig(rate_hz=100.0, radius_inflation_m=0.01))
+    context = perception.CreateDefaultContext()
+    output = perception.perceived_spheres_output
+    assert output.Eval(context).stamp == NO_SAMPLE_STAMP  # no initialization without events
+    script = _constant_velocity([[0, 0, 0]], [[1.0, 0, 0]])
+    for t, stamp in ((0.0, 0.0), (0.004, 0.0), (0.01, 0.01), (0.015, 0.01), (0.02, 0.02)):
+        context.SetTime(t)
+        perception.true_spheres_input.FixValue(context, script(t))
+        perception.ExecuteForcedEvents(context)
+        out = output.Eval(context)
+        assert out.stamp == pytest.approx(stamp)
+        np.testing.assert_allclose(out.p_WC, [[stamp, 0, 0]], atol=1e-12)
+        np.testing.assert_allclose(out.radii, [0.11])
+    np.testing.assert_allclose(out.v_WC, [[1.0, 0, 0]], atol=1e-9)
+
+
 def test_rate_holds_the_sample_between_ticks():
     rig = _Rig(PerceptionConfig(rate_hz=100.0), humans=[MOVING])
     truth = rig.source.true_spheres_at
     for k in range(1, 120):
-        t = 0.001 * k
+        t = 0.001 * k + 0.0005
         out = rig.at(t)
         stamp = 0.01 * np.floor(t / 0.01 + 1e-6)
         assert out.stamp == pytest.approx(stamp, abs=1e-12)
@@ -98,7 +128,7 @@ def test_latency_delays_the_output():
     for t in (0.0, 0.01, 0.024):
         out = rig.at(t)
         assert len(out) == 0 and out.stamp == NO_SAMPLE_STAMP
-    for t in (0.025, 0.0255, 0.1, 0.3, 0.6):
+    for t in (0.025, 0.0255, 0.1005, 0.3005, 0.6005):
         out = rig.at(t)
         expected = 0.001 * np.floor((t - latency) / 0.001 + 1e-6)
         assert out.stamp == pytest.approx(expected, abs=1e-12)
@@ -117,7 +147,7 @@ def test_noise_statistics_and_determinism():
     truth = rig.source.true_spheres_at(0.0)
     errors = []
     for k in range(50):
-        out = rig.at(0.001 * k)
+        out = rig.at(0.001 * k + 0.0005)
         assert out.stamp == pytest.approx(0.001 * k, abs=1e-12)
         # Exactly the documented stream: default_rng([seed, tick]).
         expected = np.random.default_rng([seed, k]).normal(0.0, std, size=(100, 3))
@@ -130,11 +160,11 @@ def test_noise_statistics_and_determinism():
     assert abs(np.corrcoef(errors[1:].ravel(), errors[:-1].ravel())[0, 1]) < 0.05
     # Another run with the same seed is identical, another seed differs.
     again = _Rig(config, humans=humans)
-    np.testing.assert_array_equal(again.at(0.02).p_WC, rig.perception.measure(
+    np.testing.assert_array_equal(again.at(0.0205).p_WC, rig.perception.measure(
         truth, 0.02, 20, None).p_WC)
     other = _Rig(PerceptionConfig(rate_hz=1000.0, noise_std_m=std, seed=seed + 1),
                  humans=humans)
-    assert not np.allclose(other.at(0.02).p_WC, again.at(0.02).p_WC)
+    assert not np.allclose(other.at(0.0205).p_WC, again.at(0.0205).p_WC)
 
 
 def test_radius_inflation():
@@ -151,7 +181,7 @@ def test_velocity_estimate_of_constant_velocity_motion():
     rig = _Rig(PerceptionConfig(rate_hz=500.0),
                script=_constant_velocity([[1, 0, 0], [0, 1, 0]], v))
     assert np.array_equal(rig.at(0.0).v_WC, np.zeros((2, 3)))  # first sample: no estimate
-    for t in (0.002, 0.01, 0.1):
+    for t in (0.003, 0.011, 0.101):
         np.testing.assert_allclose(rig.at(t).v_WC, v, atol=1e-9)
 
 
@@ -159,7 +189,8 @@ def test_velocity_estimate_tracks_a_minimum_jerk_motion():
     rig = _Rig(PerceptionConfig(rate_hz=1000.0), humans=[MOVING])
     motion = rig.source.motions[0]
     for t in (0.1, 0.25, 0.4):
-        out = rig.at(t)
+        out = rig.at(t + 0.0005)
+        assert out.stamp == pytest.approx(t)
         # A backward difference estimates the velocity half a sample earlier.
         np.testing.assert_allclose(out.v_WC[0], motion.velocity(t - 0.0005), atol=2e-5)
 
@@ -181,23 +212,23 @@ def test_a_change_of_spheres_resets_the_velocity():
         return one(t) if t < 0.0495 else two(t)
 
     rig = _Rig(PerceptionConfig(rate_hz=1000.0), script=script)
-    np.testing.assert_allclose(rig.at(0.049).v_WC, [[1.0, 0, 0]], atol=1e-9)
-    out = rig.at(0.05)
+    np.testing.assert_allclose(rig.at(0.0495).v_WC, [[1.0, 0, 0]], atol=1e-9)
+    out = rig.at(0.0505)
     assert len(out) == 2
     np.testing.assert_array_equal(out.v_WC, 0.0)
-    np.testing.assert_allclose(rig.at(0.051).v_WC, [[1.0, 0, 0], [0, 1.0, 0]], atol=1e-9)
+    np.testing.assert_allclose(rig.at(0.0515).v_WC, [[1.0, 0, 0], [0, 1.0, 0]], atol=1e-9)
 
 
 def test_dropout_makes_the_stamp_age():
     config = PerceptionConfig(rate_hz=1000.0, dropouts=[[0.02, 0.05]])
     script = _constant_velocity([[0, 0, 0]], [[2.0, 0, 0]])
     rig = _Rig(config, script=script)
-    assert rig.at(0.019).stamp == pytest.approx(0.019)
+    assert rig.at(0.0195).stamp == pytest.approx(0.019)
     for t in (0.02, 0.03, 0.0499):
         out = rig.at(t)
         assert out.stamp == pytest.approx(0.019)  # ages: t - stamp grows through the window
         np.testing.assert_allclose(out.p_WC, [[2 * 0.019, 0, 0]], atol=1e-12)
-    out = rig.at(0.05)  # the window is [start, end): a sample at its end is taken
+    out = rig.at(0.0505)  # the window is [start, end): a sample at its end is taken
     assert out.stamp == pytest.approx(0.05)
     # The first sample after it differences against the last one before it, over the gap.
     np.testing.assert_allclose(out.v_WC, [[2.0, 0, 0]], atol=1e-9)
@@ -208,13 +239,13 @@ def test_dropout_at_start_outputs_no_sample():
     rig = _Rig(PerceptionConfig(dropouts=[[0.0, 0.01]]), humans=[MOVING])
     out = rig.at(0.005)
     assert len(out) == 0 and out.stamp == NO_SAMPLE_STAMP
-    assert rig.at(0.01).stamp == pytest.approx(0.01)
+    assert rig.at(0.0105).stamp == pytest.approx(0.01)
 
 
 def test_empty_input():
     rig = _Rig(PerceptionConfig(noise_std_m=0.01, radius_inflation_m=0.02), humans=[])
     for t in (0.0, 0.005):
-        out = rig.at(t)
+        out = rig.at(t + 0.0005 if t else t)
         assert len(out) == 0 and out.stamp == pytest.approx(t)
 
 

@@ -31,10 +31,10 @@ class DangerEvaluator(LeafSystem):
             prerequisites_of_calc={self.all_input_ports_ticket(), self.time_ticket()})
         self.max_danger_index_output = self.DeclareVectorOutputPort(
             "max_danger_index", 1, self._calc_max,
-            prerequisites_of_calc={self.report_output.ticket()})
+            prerequisites_of_calc={self.report_output.cache_entry().ticket()})
         self.min_distance_output = self.DeclareVectorOutputPort(
             "min_distance", 1, self._calc_min_distance,
-            prerequisites_of_calc={self.report_output.ticket()})
+            prerequisites_of_calc={self.report_output.cache_entry().ticket()})
 
     def _calc_report(self, context, output):
         x = self.state_input.Eval(context)

@@ -29,6 +29,9 @@ class Plan:
     trajectory: PiecewisePolynomial
     plan_id: int = 0
 
+    def __deepcopy__(self, memo):
+        return self  # immutable: a replan makes a new Plan
+
 
 def _rest_to_rest(times, waypoints) -> PiecewisePolynomial:
     times = np.asarray(times, float)

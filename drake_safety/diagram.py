@@ -1,0 +1,221 @@
+"""MakeSafetyDiagram: the whole safety system of the paper as one Drake diagram.
+
+A station-like builder (after RussTedrake/manipulation's MakeHardwareStation): every part is a
+named subsystem and the signals a script or notebook needs are exported ports, so the diagram
+can be built, inspected, partly swapped and simulated.
+
+    HumanBodies --poses--> SceneGraph --> MeshcatVisualizer
+         | true spheres --> SpherePerception --perceived--+--> DangerEvaluator "planned_danger"
+         |                                                +--> DangerEvaluator "measured_danger"
+         +--> ClearanceMonitor (ground truth)             +--> SafetyPlanner
+    TaskPlanner --planned next [q; v]--> planned_danger      --commanded [q; v]--> PidController
+    MultibodyPlant --measured [q; v]--> measured_danger, SafetyPlanner, PID, GravityCompensation
+    PID + GravityCompensation --> EffortLimiter --> plant actuation
+
+Exported output ports: measured_state, commanded_state, planned_state, mode, virtual_forces,
+status, replan_request, plan_id, max_di_measured, max_di_planned, min_perceived_distance,
+true_distances, human_positions, effort, perceived_spheres, true_spheres, measured_report,
+commanded_report, query_object.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.multibody.parsing import Parser
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
+from pydrake.multibody.tree import BodyIndex
+from pydrake.systems.controllers import PidController
+from pydrake.systems.framework import Diagram, DiagramBuilder
+
+from drake_safety.danger_evaluation import DangerEvaluation
+from drake_safety.resources import AddDrakeSafetyPackage
+from drake_safety.robot_spheres import LoadRobotSpheres, RobotSpheres
+from drake_safety.scenario import Scenario, ScenarioError
+from drake_safety.systems.clearance_monitor import ClearanceMonitor
+from drake_safety.systems.danger_evaluator import DangerEvaluator
+from drake_safety.systems.effort_limiter import EffortLimiter
+from drake_safety.systems.gravity_compensation import GravityCompensation
+from drake_safety.systems.human_bodies import HumanBodies
+from drake_safety.systems.safety_planner import SafetyPlanner
+from drake_safety.systems.sphere_perception import SpherePerception
+from drake_safety.systems.task_planner import TaskPlanner
+from drake_safety.virtual_force import VirtualForceParams
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class ArmModel:
+    """The arm: its plant (in the diagram), sphere sets and limits."""
+
+    plant: MultibodyPlant
+    spheres: RobotSpheres
+    q_lower: np.ndarray
+    q_upper: np.ndarray
+    v_limit: np.ndarray
+    effort_limit: np.ndarray
+
+
+def AddArm(plant: MultibodyPlant, scenario: Scenario) -> ArmModel:
+    """Parses the scenario's arm into ``plant`` (not finalized) and loads its spheres."""
+    parser = Parser(plant)
+    AddDrakeSafetyPackage(parser)
+    parser.AddModels(url=scenario.robot.model_url) if "://" in scenario.robot.model_url \
+        else parser.AddModels(scenario.robot.model_url)
+    return LoadRobotSpheres(scenario.robot.spheres_url)
+
+
+def MovingMass(plant: MultibodyPlant) -> float:
+    """Total mass of the bodies that joints move (not welded to the world) [kg]."""
+    bodies = (plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies()))
+    return float(sum(b.default_mass() for b in bodies if not plant.IsAnchored(b)))
+
+
+def _limits(plant, name, default):
+    a = np.asarray(getattr(plant, name)(), float)
+    return np.where(np.isfinite(a), a, default)
+
+
+def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
+    """Builds the safety diagram of ``scenario``; with ``meshcat``, adds the visualizers.
+
+    Raises:
+        ScenarioError: the scenario does not fit the model (joint count, limits).
+    """
+    builder = DiagramBuilder()
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, scenario.simulation.time_step)
+    spheres = AddArm(plant, scenario)
+    plant.Finalize()
+    n = plant.num_velocities()
+    where = f"scenario '{scenario.name}'"
+    if plant.num_positions() != n or plant.num_actuators() != n:
+        raise ScenarioError(f"{where}: the arm must have one actuated 1-DoF joint per velocity")
+    from drake_safety.scenario import ValidateScenario
+
+    ValidateScenario(scenario, where, num_joints=n)
+    plant.SetDefaultPositions(np.asarray(scenario.robot.initial_q, float))
+
+    q_lower = _limits(plant, "GetPositionLowerLimits", -np.pi)
+    q_upper = _limits(plant, "GetPositionUpperLimits", np.pi)
+    v_limit = _limits(plant, "GetVelocityUpperLimits", 2.0)
+    effort = _limits(plant, "GetEffortUpperLimits", 100.0)
+    for k, q in enumerate(scenario.robot.initial_q):
+        if not q_lower[k] <= q <= q_upper[k]:
+            raise ScenarioError(f"{where}: robot.initial_q[{k}] = {q} is outside the joint "
+                                f"limits [{q_lower[k]:.3f}, {q_upper[k]:.3f}]")
+
+    sf = scenario.safety
+    params = sf.danger_params()
+    dt = scenario.simulation.control_period
+
+    mass_cap = sf.effective_mass_cap_kg
+    if mass_cap is None:
+        mass_cap = MovingMass(plant)
+
+    def evaluation():
+        return DangerEvaluation(plant, spheres, params, mass_cap)
+
+    def add(system, name):
+        system.set_name(name)
+        return builder.AddSystem(system)
+
+    humans = add(HumanBodies(scenario.humans, scene_graph), "human_bodies")
+    builder.Connect(humans.geometry_pose_output,
+                    scene_graph.get_source_pose_port(humans.source_id()))
+    perception = add(SpherePerception(scenario.perception), "perception")
+    builder.Connect(humans.true_spheres_output, perception.true_spheres_input)
+
+    task = add(TaskPlanner(scenario.task.times, scenario.task.waypoints, control_period=dt,
+                           replan_speed=scenario.task.replan_speed_rad_s), "task_planner")
+    planned = add(DangerEvaluator(evaluation()), "planned_danger")
+    measured = add(DangerEvaluator(evaluation()), "measured_danger")
+    forces = VirtualForceParams(
+        km=sf.km, damping=sf.damping, extra_damping=sf.extra_damping,
+        activation=sf.threshold if sf.activation is None else sf.activation,
+        min_gradient=sf.min_distance_gradient, max_acceleration=sf.max_acceleration)
+    safety = add(SafetyPlanner(
+        evaluation(), forces, threshold=sf.threshold, q_lower=q_lower, q_upper=q_upper,
+        v_limit=v_limit * sf.velocity_limit_scale, control_period=dt, hold_time=sf.hold_time_s,
+        rest_speed=sf.rest_speed_rad_s, max_replans=sf.max_replans,
+        stale_timeout=scenario.perception.stale_timeout_s, enabled=sf.enabled),
+        "safety_planner")
+    clearance = add(ClearanceMonitor(evaluation(), len(scenario.humans)), "clearance_monitor")
+
+    c = scenario.controller
+    pid = add(PidController(np.asarray(c.kp), np.asarray(c.ki), np.asarray(c.kd)), "pid")
+    gravity = add(GravityCompensation(plant), "gravity_compensation")
+    limiter = add(EffortLimiter(effort), "effort_limiter")
+
+    state = plant.get_state_output_port()
+    perceived = perception.perceived_spheres_output
+    builder.Connect(task.planned_next_state_output, planned.state_input)
+    builder.Connect(perceived, planned.obstacles_input)
+    builder.Connect(state, measured.state_input)
+    builder.Connect(perceived, measured.obstacles_input)
+    builder.Connect(state, task.measured_state_input)
+    builder.Connect(safety.replan_request_output, task.replan_request_input)
+    builder.Connect(state, safety.measured_state_input)
+    builder.Connect(task.planned_state_output, safety.planned_state_input)
+    builder.Connect(task.plan_id_output, safety.plan_id_input)
+    builder.Connect(planned.report_output, safety.planned_report_input)
+    builder.Connect(measured.report_output, safety.measured_report_input)
+    builder.Connect(perceived, safety.obstacles_input)
+    builder.Connect(state, clearance.state_input)
+    builder.Connect(humans.true_spheres_output, clearance.true_spheres_input)
+    builder.Connect(state, pid.get_input_port_estimated_state())
+    builder.Connect(safety.commanded_state_output, pid.get_input_port_desired_state())
+    builder.Connect(pid.get_output_port_control(), limiter.feedback_input)
+    builder.Connect(state, gravity.state_input)
+    if c.gravity_compensation:
+        builder.Connect(gravity.torque_output, limiter.feedforward_input)
+    else:
+        from pydrake.systems.primitives import ConstantVectorSource
+
+        zero = add(ConstantVectorSource(np.zeros(n)), "no_feedforward")
+        builder.Connect(zero.get_output_port(), limiter.feedforward_input)
+    builder.Connect(limiter.effort_output, plant.get_actuation_input_port())
+
+    if meshcat is not None:
+        MeshcatVisualizer.AddToBuilder(
+            builder, scene_graph, meshcat,
+            MeshcatVisualizerParams(publish_period=scenario.visualization.publish_period,
+                                    role=Role.kIllustration, prefix="visualizer"))
+        from drake_safety.systems.safety_visualizer import SafetyVisualizer
+
+        vis = add(SafetyVisualizer(
+            meshcat, plant, spheres, num_perceived_spheres=humans.num_spheres,
+            num_critical_slots=len(spheres.body_names) * max(len(scenario.humans), 1),
+            threshold=sf.threshold, publish_period=scenario.visualization.publish_period),
+            "safety_visualizer")
+        builder.Connect(perceived, vis.GetInputPort("perceived_spheres"))
+        builder.Connect(safety.commanded_report_output, vis.GetInputPort("report"))
+        builder.Connect(safety.mode_output, vis.GetInputPort("mode"))
+        builder.Connect(state, vis.GetInputPort("state"))
+
+    exports = {
+        "measured_state": state,
+        "commanded_state": safety.commanded_state_output,
+        "planned_state": task.planned_state_output,
+        "mode": safety.mode_output,
+        "virtual_forces": safety.virtual_forces_output,
+        "status": safety.status_output,
+        "replan_request": safety.replan_request_output,
+        "plan_id": task.plan_id_output,
+        "max_di_measured": measured.max_danger_index_output,
+        "max_di_planned": planned.max_danger_index_output,
+        "min_perceived_distance": measured.min_distance_output,
+        "true_distances": clearance.distances_output,
+        "human_positions": humans.positions_output,
+        "effort": limiter.effort_output,
+        "perceived_spheres": perceived,
+        "true_spheres": humans.true_spheres_output,
+        "measured_report": measured.report_output,
+        "commanded_report": safety.commanded_report_output,
+        "query_object": scene_graph.get_query_output_port(),
+    }
+    for name, port in exports.items():
+        builder.ExportOutput(port, name)
+    diagram = builder.Build()
+    diagram.set_name(f"safety_diagram[{scenario.name}]")
+    return diagram

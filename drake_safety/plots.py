@@ -1,0 +1,75 @@
+"""Plots of a scenario run (PNG): joints, distances, danger index, mode."""
+
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+
+from drake_safety.systems.safety_planner import Mode
+
+
+def WriteRunPlots(result, out_dir) -> list[pathlib.Path]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    out = pathlib.Path(out_dir)
+    s, log = result.scenario, result.log
+    t = log["t"]
+    n = len(s.robot.initial_q)
+    title = f"{s.name} (safety {'on' if s.safety.enabled else 'off'})"
+    paths = []
+
+    def save(fig, name):
+        fig.tight_layout()
+        fig.savefig(out / name, dpi=110)
+        plt.close(fig)
+        paths.append(out / name)
+
+    fig, axes = plt.subplots(n, 1, figsize=(8, 2.2 * n), sharex=True)
+    for j, ax in enumerate(np.atleast_1d(axes)):
+        ax.plot(t, log["planned_state"][:, j], "--", label="planned")
+        ax.plot(t, log["commanded_state"][:, j], ":", label="commanded")
+        ax.plot(t, log["measured_state"][:, j], "-", label="actual")
+        ax.axhline(s.task.waypoints[-1][j], color="0.6", lw=0.8, label="goal")
+        ax.set_ylabel(f"q{j + 1} [rad]")
+        ax.grid(alpha=0.3)
+    np.atleast_1d(axes)[0].legend(loc="best", fontsize=8)
+    np.atleast_1d(axes)[0].set_title(f"{title}: joint angles, planned vs actual")
+    np.atleast_1d(axes)[-1].set_xlabel("time [s]")
+    save(fig, "joints.png")
+
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    for k, h in enumerate(s.humans):
+        ax.plot(t, log["true_distances"][:, k], label=f"{h.name} (ground truth)")
+    ax.axhline(0.0, color="r", lw=1, label="contact")
+    ax.axhline(s.safety.d_min, color="0.5", ls=":", label="D_min")
+    ax.set_ylabel("min distance [m]")
+    ax.set_xlabel("time [s]")
+    ax.set_title(f"{title}: minimum distance per obstacle")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    save(fig, "distance.png")
+
+    fig, ax = plt.subplots(figsize=(8, 3.5))
+    ax.plot(t, log["max_di_measured"][:, 0], label="max DI (measured state)")
+    ax.plot(t, log["max_di_planned"][:, 0], "--", alpha=0.7, label="max DI (planned next state)")
+    ax.axhline(s.safety.threshold, color="r", ls=":", label="DI_t")
+    ax.set_yscale("symlog", linthresh=0.1)
+    ax.set_ylabel("danger index")
+    ax.set_xlabel("time [s]")
+    ax.set_title(f"{title}: danger index")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    save(fig, "danger_index.png")
+
+    fig, ax = plt.subplots(figsize=(8, 2.5))
+    ax.step(t, log["mode"][:, 0], where="post")
+    ax.set_yticks([m.value for m in Mode], [m.name.lower() for m in Mode])
+    ax.set_xlabel("time [s]")
+    ax.set_title(f"{title}: safety mode")
+    ax.grid(alpha=0.3)
+    save(fig, "mode.png")
+    return paths

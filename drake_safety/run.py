@@ -1,0 +1,182 @@
+"""Simulate a scenario and write what a run produces.
+
+``SimulateScenario`` builds ``MakeSafetyDiagram`` with loggers on its exported ports, simulates
+it and returns a ``RunResult`` (the summary and the logs). ``WriteRunOutputs`` writes into one
+folder (DESIGN.md, conventions):
+
+* ``summary.json``: flat keys, documented in the README (``SUMMARY_KEYS``);
+* ``log.npz``: every logged signal as a plain array (no pickles), times in ``t``;
+* ``playback.html``: Meshcat StaticHtml replaying the run offline (when recorded);
+* ``joints.png``, ``distance.png``, ``danger_index.png``, ``mode.png``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import pathlib
+import time
+
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder
+from pydrake.systems.primitives import LogVectorOutput
+
+from drake_safety.diagram import MakeSafetyDiagram
+from drake_safety.scenario import Scenario
+from drake_safety.systems.safety_planner import Mode
+
+#: The vector ports that are logged (every control tick) and saved in log.npz.
+LOGGED_PORTS = (
+    "measured_state", "commanded_state", "planned_state", "mode", "virtual_forces", "status",
+    "max_di_measured", "max_di_planned", "min_perceived_distance", "true_distances",
+    "human_positions", "effort", "plan_id",
+)
+
+#: summary.json keys and their meaning (also in the README).
+SUMMARY_KEYS = {
+    "scenario": "scenario name",
+    "safety_enabled": "whether the safety system was on (--no-safety turns it off)",
+    "duration_s": "simulated time [s]",
+    "min_distance_m": "ground-truth minimum distance, robot spheres vs true obstacle spheres [m]",
+    "min_distance_per_obstacle_m": "the same, per obstacle name [m]",
+    "collision": "min_distance_m <= 0 at any time",
+    "max_danger_index": "largest DI at the measured state over the run",
+    "final_danger_index": "DI at the measured state at the end",
+    "cleared": "final_danger_index below the threshold DI_t",
+    "time_evasive_s": "time spent evasive or holding [s]",
+    "evasive_onsets": "number of times the plan was discarded for the safety trajectory",
+    "goal_reached": "final configuration within task.goal_tolerance_rad of the goal, at rest",
+    "goal_error_rad": "max-norm error of the final configuration to the goal [rad]",
+    "goal_unreachable": "replans exhausted: the arm holds at the safest place",
+    "final_q": "final joint angles [rad]",
+    "final_joint_speed_rad_s": "max |qdot| at the end [rad/s]",
+    "replan_requests": "replans the safety system asked the task planner for",
+    "faults": "fault onsets (stale or invalid perception, NaN input)",
+    "time_in_fault_s": "time spent in the fault (controlled stop) mode [s]",
+    "joint_limits_respected": "measured q stayed inside the joint limits (1 mrad tolerance)",
+    "max_effort_fraction": "largest |torque| / effort limit over the run",
+    "wall_time_s": "wall-clock time of the simulation [s]",
+    "real_time_factor": "simulated time / wall time",
+}
+
+
+@dataclasses.dataclass
+class RunResult:
+    scenario: Scenario
+    summary: dict
+    log: dict
+    diagram: object
+    meshcat: object | None = None
+
+
+def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = None,
+                     duration: float | None = None) -> RunResult:
+    """Simulate ``scenario`` (its ``simulation.duration_s`` unless ``duration``).
+
+    Args:
+        meshcat: a pydrake Meshcat to draw in (None: no visualization).
+        record: record a Meshcat animation for playback (default: when meshcat is given).
+    """
+    builder = DiagramBuilder()
+    station = builder.AddSystem(MakeSafetyDiagram(scenario, meshcat))
+    station.set_name("station")
+    dt = scenario.simulation.control_period
+    loggers = {}
+    for name in LOGGED_PORTS:
+        logger = LogVectorOutput(station.GetOutputPort(name), builder, dt)
+        logger.set_name(f"log_{name}")
+        loggers[name] = logger
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    T = scenario.simulation.duration_s if duration is None else float(duration)
+    record = (meshcat is not None) if record is None else record
+    if record and meshcat is not None:
+        meshcat.StartRecording(frames_per_second=1.0 / scenario.visualization.publish_period,
+                               set_visualizations_while_recording=False)
+    simulator.Initialize()
+    t0 = time.perf_counter()
+    simulator.AdvanceTo(T)
+    wall = time.perf_counter() - t0
+    if record and meshcat is not None:
+        meshcat.StopRecording()
+        meshcat.PublishRecording()
+
+    log = {}
+    for name, logger in loggers.items():
+        data = logger.FindLog(context)
+        log["t"] = data.sample_times().copy()
+        log[name] = data.data().T.copy()
+    plant = station.GetSubsystemByName("plant")
+    summary = Summarize(scenario, log, plant, wall, T)
+    return RunResult(scenario, summary, log, diagram, meshcat)
+
+
+def _finite_or_none(x):
+    return None if isinstance(x, float) and not math.isfinite(x) else x
+
+
+def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: float) -> dict:
+    """The summary.json dict (keys in SUMMARY_KEYS) from the logs."""
+    n = plant.num_positions()
+    x = log["measured_state"]
+    q, v = x[:, :n], x[:, n:]
+    mode = log["mode"][:, 0].round().astype(int)
+    status = log["status"]
+    dt = scenario.simulation.control_period
+    dist = log["true_distances"][:, : max(len(scenario.humans), 1)]
+    has_humans = len(scenario.humans) > 0
+    min_dist = float(dist.min()) if has_humans else math.inf
+    goal = np.asarray(scenario.task.waypoints[-1], float)
+    goal_error = float(np.abs(q[-1] - goal).max())
+    final_speed = float(np.abs(v[-1]).max())
+    lower = plant.GetPositionLowerLimits()
+    upper = plant.GetPositionUpperLimits()
+    effort_limit = plant.GetEffortUpperLimits()
+    final_di = float(log["max_di_measured"][-1, 0])
+    summary = {
+        "scenario": scenario.name,
+        "safety_enabled": bool(scenario.safety.enabled),
+        "duration_s": float(duration),
+        "min_distance_m": _finite_or_none(min_dist),
+        "min_distance_per_obstacle_m": {
+            h.name: float(dist[:, k].min()) for k, h in enumerate(scenario.humans)},
+        "collision": bool(has_humans and min_dist <= 0.0),
+        "max_danger_index": float(log["max_di_measured"].max()),
+        "final_danger_index": final_di,
+        "cleared": bool(final_di < scenario.safety.threshold),
+        "time_evasive_s": float(np.isin(mode, (Mode.EVASIVE, Mode.HOLDING)).sum() * dt),
+        "evasive_onsets": int(status[-1, 1]),
+        "goal_reached": bool(goal_error <= scenario.task.goal_tolerance_rad
+                             and final_speed < 0.05),
+        "goal_error_rad": goal_error,
+        "goal_unreachable": bool(status[-1, 3] > 0.5),
+        "final_q": q[-1].tolist(),
+        "final_joint_speed_rad_s": final_speed,
+        "replan_requests": int(status[-1, 0]),
+        "faults": int(status[-1, 2]),
+        "time_in_fault_s": float((mode == Mode.FAULT).sum() * dt),
+        "joint_limits_respected": bool(((q >= lower - 1e-3) & (q <= upper + 1e-3)).all()),
+        "max_effort_fraction": float((np.abs(log["effort"]) / effort_limit).max()),
+        "wall_time_s": float(wall_time),
+        "real_time_factor": float(duration / wall_time) if wall_time > 0 else None,
+    }
+    assert set(summary) == set(SUMMARY_KEYS), set(summary) ^ set(SUMMARY_KEYS)
+    return summary
+
+
+def WriteRunOutputs(result: RunResult, out_dir) -> pathlib.Path:
+    """Write summary.json, log.npz, playback.html (if recorded) and the plots."""
+    from drake_safety.plots import WriteRunPlots
+
+    out = pathlib.Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(result.summary, indent=2) + "\n")
+    np.savez_compressed(out / "log.npz", **{k: np.asarray(v, float) for k, v in
+                                            result.log.items()})
+    if result.meshcat is not None:
+        (out / "playback.html").write_text(result.meshcat.StaticHtml())
+    WriteRunPlots(result, out)
+    return out
