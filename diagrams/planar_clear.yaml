@@ -1,8 +1,14 @@
-# Paper Fig. 5: the robot clears the obstacles.
-# Trajectory [0,0,0] -> [pi/2,0,0]; obstacles of radius 0.2 m (Table 1 parameters).
-# The arm rotates in the x-z plane about the shoulder at the origin (links 0.4 m, reach 1.2 m).
-# The higher obstacle is stationary; the lower one moves 0.5 m up from rest, stopping halfway
-# through the run.
+# Paper Fig. 5: the robot clears the obstacles (Table 1 parameters).
+# Trajectory [0,0,0] (stretched out along +x) -> [pi/2,0,0] (upright) in 4 s. The arm turns in
+# the x-z plane about the shoulder at the origin (links 0.4 m: reach 1.2 m). Obstacles of
+# radius 0.2 m (centres in metres, world frame):
+#   upper: stationary at (0.9, 0, 1.0), in the way of the rising arm's outer links;
+#   lower: starts at rest at (0.8, 0, -0.6) and moves 0.5 m up to (0.8, 0, -0.1), stopping
+#          halfway through the run (t = 4 s of 8 s).
+# The arm evades both and ends with every DI below DI_t; it stays further from the lower,
+# approaching obstacle (its velocity factor is higher). The goal stays out of reach behind the
+# upper obstacle, so after max_replans attempts the arm holds at the safest place
+# (summary.json: goal_unreachable).
 name: planar_clear
 description: "Fig. 5: higher obstacle stationary, lower one rises 0.5 m; the arm clears both."
 task:
@@ -11,11 +17,11 @@ task:
 humans:
   - name: upper
     radius: 0.2
-    positions: [[0.9, 0.0, 0.75]]
+    positions: [[0.9, 0.0, 1.0]]
     times: [0.0]
   - name: lower
     radius: 0.2
-    positions: [[0.7, 0.0, -0.75], [0.7, 0.0, -0.25]]
+    positions: [[0.8, 0.0, -0.6], [0.8, 0.0, -0.1]]
     times: [0.0, 4.0]
 simulation:
   duration_s: 8.0

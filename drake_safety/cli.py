@@ -48,6 +48,10 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
     bench.add_argument("--out", help="also write the results to this JSON file")
     bench.set_defaults(func=_cmd_bench)
+
+    from drake_safety.cli_run import add_scenario_commands
+
+    add_scenario_commands(sub)
     return p
 
 

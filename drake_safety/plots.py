@@ -58,6 +58,7 @@ def WriteRunPlots(result, out_dir) -> list[pathlib.Path]:
     ax.plot(t, log["max_di_planned"][:, 0], "--", alpha=0.7, label="max DI (planned next state)")
     ax.axhline(s.safety.threshold, color="r", ls=":", label="DI_t")
     ax.set_yscale("symlog", linthresh=0.1)
+    ax.set_ylim(bottom=0.0)
     ax.set_ylabel("danger index")
     ax.set_xlabel("time [s]")
     ax.set_title(f"{title}: danger index")

@@ -72,12 +72,13 @@ class RunResult:
 
 
 def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = None,
-                     duration: float | None = None) -> RunResult:
+                     duration: float | None = None, realtime_rate: float = 0.0) -> RunResult:
     """Simulate ``scenario`` (its ``simulation.duration_s`` unless ``duration``).
 
     Args:
         meshcat: a pydrake Meshcat to draw in (None: no visualization).
         record: record a Meshcat animation for playback (default: when meshcat is given).
+        realtime_rate: 0 runs as fast as possible; 1 paces the simulation to the wall clock.
     """
     builder = DiagramBuilder()
     station = builder.AddSystem(MakeSafetyDiagram(scenario, meshcat))
@@ -90,6 +91,7 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
         loggers[name] = logger
     diagram = builder.Build()
     simulator = Simulator(diagram)
+    simulator.set_target_realtime_rate(realtime_rate)
     context = simulator.get_mutable_context()
     T = scenario.simulation.duration_s if duration is None else float(duration)
     record = (meshcat is not None) if record is None else record
@@ -178,5 +180,7 @@ def WriteRunOutputs(result: RunResult, out_dir) -> pathlib.Path:
                                             result.log.items()})
     if result.meshcat is not None:
         (out / "playback.html").write_text(result.meshcat.StaticHtml())
+    elif (out / "playback.html").exists():
+        (out / "playback.html").unlink()  # never leave a stale page from an earlier run
     WriteRunPlots(result, out)
     return out

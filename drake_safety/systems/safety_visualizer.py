@@ -156,7 +156,8 @@ class SafetyVisualizer(LeafSystem):
             times the number of obstacles covers every (link, obstacle) row.
         threshold: the danger threshold DI_t (> 0) for the line colours.
         publish_period: the drawing period [s] (> 0).
-        prefix: the Meshcat path under ``/drake`` all overlays live in.
+        prefix: the Meshcat path all overlays live in (relative to ``/drake`` unless it starts
+            with "/").
 
     Raises:
         ValueError: on a non-finalized plant, unknown bodies or invalid counts/parameters.
@@ -178,7 +179,7 @@ class SafetyVisualizer(LeafSystem):
             raise ValueError(f"threshold must be finite and > 0, got {threshold!r}")
         if not (math.isfinite(publish_period) and publish_period > 0):
             raise ValueError(f"publish_period must be finite and > 0, got {publish_period!r}")
-        prefix = str(prefix).strip("/")
+        prefix = str(prefix).rstrip("/")
         if not prefix:
             raise ValueError("prefix must be a non-empty Meshcat path")
 
@@ -224,7 +225,7 @@ class SafetyVisualizer(LeafSystem):
 
     @property
     def prefix(self) -> str:
-        """The Meshcat path (relative to ``/drake``) holding every overlay."""
+        """The Meshcat path holding every overlay (relative to ``/drake`` unless absolute)."""
         return self._prefix
 
     def perceived_sphere_path(self, i: int) -> str:

@@ -1,0 +1,82 @@
+"""``drake-safety run`` and ``drake-safety diagram``: scenario commands of the CLI."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import shutil
+import subprocess
+import sys
+
+
+def _load(args):
+    from drake_safety.scenario import LoadScenario
+
+    overrides = list(args.set or [])
+    if getattr(args, "no_safety", False):
+        overrides.append("safety.enabled=false")
+    return LoadScenario(args.scenario, overrides=overrides)
+
+
+def _cmd_run(args) -> int:
+    from pydrake.geometry import Meshcat
+
+    from drake_safety.run import SimulateScenario, WriteRunOutputs
+
+    scenario = _load(args)
+    out = pathlib.Path(args.out or f"out/{scenario.name}"
+                       + ("_no_safety" if not scenario.safety.enabled else ""))
+    meshcat = None
+    if args.meshcat or not args.no_playback:
+        meshcat = Meshcat()
+        if args.meshcat:
+            print(f"Meshcat live view: {meshcat.web_url()}", flush=True)
+    result = SimulateScenario(scenario, meshcat=meshcat, record=not args.no_playback,
+                              realtime_rate=1.0 if args.meshcat else 0.0)
+    if args.no_playback:
+        result.meshcat = None
+    WriteRunOutputs(result, out)
+    print(json.dumps(result.summary, indent=2))
+    print(f"wrote {out}/summary.json, log.npz, joints.png, distance.png, danger_index.png, "
+          f"mode.png" + ("" if args.no_playback else f"; open {out}/playback.html in a browser"))
+    if args.meshcat and sys.stdin.isatty():
+        input("Meshcat stays up until you press Enter... ")
+    return 0
+
+
+def _cmd_diagram(args) -> int:
+    from drake_safety.diagram import MakeSafetyDiagram
+
+    scenario = _load(args)
+    diagram = MakeSafetyDiagram(scenario)
+    out = pathlib.Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    dot = out.with_suffix(".dot")
+    dot.write_text(diagram.GetGraphvizString(max_depth=1))
+    print(f"wrote {dot}")
+    if shutil.which("dot"):
+        svg = out.with_suffix(".svg")
+        subprocess.run(["dot", "-Tsvg", str(dot), "-o", str(svg)], check=True)
+        print(f"wrote {svg}")
+    else:
+        print("(install graphviz's `dot` to also get an .svg)")
+    return 0
+
+
+def add_scenario_commands(sub) -> None:
+    run = sub.add_parser("run", help="simulate a scenario; write summary, log, playback, plots")
+    run.add_argument("scenario", help="a YAML file, or a built-in name such as planar_clear")
+    run.add_argument("--out", help="output folder (default out/<scenario name>)")
+    run.add_argument("--meshcat", action="store_true",
+                     help="serve a live Meshcat view (printed URL) and run in real time")
+    run.add_argument("--no-safety", action="store_true", help="turn the safety system off")
+    run.add_argument("--no-playback", action="store_true", help="skip playback.html")
+    run.add_argument("--set", action="append", metavar="KEY=VALUE",
+                     help="override a scenario field, e.g. --set safety.threshold=0.5")
+    run.set_defaults(func=_cmd_run)
+
+    diagram = sub.add_parser("diagram", help="write the diagram's Graphviz (.dot, .svg)")
+    diagram.add_argument("scenario")
+    diagram.add_argument("--out", required=True, help="output file (.dot; .svg beside it)")
+    diagram.add_argument("--set", action="append", metavar="KEY=VALUE")
+    diagram.set_defaults(func=_cmd_diagram)
