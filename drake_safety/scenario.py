@@ -80,6 +80,9 @@ class PerceptionConfig:
     rate_hz: float = 1000.0
     latency_s: float = 0.0
     noise_std_m: float = 0.0
+    #: Time constant of a first-order low-pass on the differenced velocities [s] (0 = none).
+    #: Differencing amplifies noise (std sqrt(2) noise_std_m rate_hz), so set it with noise.
+    velocity_filter_s: float = 0.0
     radius_inflation_m: float = 0.0
     seed: int = 0
     #: Perception older than this (measured against the control clock) is a fault [s].
@@ -363,6 +366,8 @@ def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | N
              "must be >= 0")
     _require(_finite([p.noise_std_m]) and p.noise_std_m >= 0, where, "perception.noise_std_m",
              "must be >= 0")
+    _require(_finite([p.velocity_filter_s]) and p.velocity_filter_s >= 0, where,
+             "perception.velocity_filter_s", "must be >= 0")
     _require(_finite([p.radius_inflation_m]) and p.radius_inflation_m >= 0, where,
              "perception.radius_inflation_m", "must be >= 0")
     _require(_finite([p.stale_timeout_s]) and p.stale_timeout_s > 0, where,

@@ -266,3 +266,23 @@ def test_invalid_config(field, value):
     config = PerceptionConfig(**{field: value})
     with pytest.raises(ValueError, match=field):
         SpherePerception(config)
+
+
+def test_velocity_filter_reduces_noise_and_tracks_constant_velocity():
+    """A low-pass on the differenced velocities: less noise, same mean for a steady motion."""
+    from drake_safety.spheres import SphereSet
+
+    def run(tau):
+        cfg = PerceptionConfig(noise_std_m=0.005, velocity_filter_s=tau, seed=3)
+        per = SpherePerception(cfg)
+        previous, vs = None, []
+        for k in range(2000):
+            t = k * 1e-3
+            truth = SphereSet([[0.5 * t, 0.0, 0.0]], [0.1], [[0.5, 0.0, 0.0]], [0], stamp=t)
+            previous = per.measure(truth, t, k, previous)
+            vs.append(previous.v_WC[0, 0])
+        return np.array(vs[1000:])
+
+    raw, filtered = run(0.0), run(0.05)
+    assert filtered.std() < 0.1 * raw.std()
+    assert abs(filtered.mean() - 0.5) < 0.05

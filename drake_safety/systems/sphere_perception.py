@@ -33,7 +33,9 @@ one time are simultaneous), i.e. the sample of t_(k-1); ``Simulator.AdvanceTo(t_
 stops before the events at t_k. With latency 0 a 1 kHz consumer thus sees data one period old.
 
 Note: differencing noisy centres amplifies the noise: the velocity noise std is
-``sqrt(2) * noise_std_m * rate_hz`` (14 m/s for 1 cm at 1 kHz).
+``sqrt(2) * noise_std_m * rate_hz`` (14 m/s for 1 cm at 1 kHz). ``velocity_filter_s`` > 0 runs
+the differenced velocities through a first-order low-pass with that time constant
+(v <- v_prev + alpha (v_raw - v_prev), alpha = h / (tau + h), h the sample interval).
 """
 
 from __future__ import annotations
@@ -174,7 +176,11 @@ class SpherePerception(LeafSystem):
         if (previous is not None and len(previous) == len(truth)
                 and np.array_equal(previous.obstacle_ids, truth.obstacle_ids)
                 and t > previous.stamp):
-            v_WC = (p_WC - previous.p_WC) / (t - previous.stamp)
+            h = t - previous.stamp
+            v_WC = (p_WC - previous.p_WC) / h
+            if cfg.velocity_filter_s > 0:  # first-order low-pass, time constant tau
+                alpha = h / (cfg.velocity_filter_s + h)
+                v_WC = previous.v_WC + alpha * (v_WC - previous.v_WC)
         return SphereSet(p_WC, truth.radii + cfg.radius_inflation_m, v_WC,
                          truth.obstacle_ids, stamp=t)
 

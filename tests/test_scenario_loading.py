@@ -1,0 +1,99 @@
+"""Scenario YAML: schema, defaults, overrides, and errors that name the file and the field."""
+
+from __future__ import annotations
+
+import pytest
+
+from drake_safety.resources import available_scenarios, diagrams_dir
+from drake_safety.scenario import LoadScenario, Scenario, ScenarioError
+
+
+def test_builtin_scenarios_load_by_name_and_path():
+    names = available_scenarios()
+    assert {"planar_clear", "planar_pass", "planar_blocked"} <= set(names)
+    for name in names:
+        by_name = LoadScenario(name)
+        by_path = LoadScenario(diagrams_dir() / f"{name}.yaml")
+        assert isinstance(by_name, Scenario)
+        assert by_name.name == by_path.name == name
+
+
+def test_builtin_scenarios_use_table1():
+    s = LoadScenario("planar_clear")
+    p = s.safety.danger_params()
+    assert (p.d_min, p.d_max, p.v_min, p.v_max, p.threshold) == (0.4, 0.8, -0.2, 1.0, 0.3)
+    assert [h.radius for h in s.humans] == [0.2, 0.2]
+
+
+def test_defaults_live_in_the_dataclasses():
+    s = LoadScenario(data="name: x")
+    assert s.perception.rate_hz == 1000.0 and s.perception.latency_s == 0.0
+    assert s.simulation.control_period == 1e-3
+    assert s.safety.enabled and s.safety.activation is None
+
+
+def test_overrides_apply_with_yaml_values():
+    s = LoadScenario("planar_clear", overrides=["safety.threshold=0.5", "safety.enabled=false",
+                                                "humans.1.radius=0.25",
+                                                "task.times=[0, 3]"])
+    assert s.safety.threshold == 0.5
+    assert s.safety.enabled is False
+    assert s.humans[1].radius == 0.25
+    assert s.task.times == [0.0, 3.0]
+
+
+@pytest.mark.parametrize("text, field", [
+    ("safety: {thresh: 1}", "safety.thresh"),
+    ("humans: [{nme: a}]", "humans[0].nme"),
+    ("safety: {km: abc}", "safety.km"),
+    ("safety: {v_min: 0.1}", "safety.v_min"),
+    ("safety: {d_min: 0.9}", "safety.d_max"),
+    ("humans: [{radius: -1}]", "humans[0].radius"),
+    ("humans: [{shape: cube}]", "humans[0].shape"),
+    ("humans: [{positions: [[0, 0]]}]", "humans[0].positions[0]"),
+    ("task: {times: [0, 1, 2]}", "task.times"),
+    ("task: {times: [1, 0]}", "task.times"),
+    ("perception: {rate_hz: 0}", "perception.rate_hz"),
+    ("perception: {latency_s: 0.1, stale_timeout_s: 0.05}", "perception.stale_timeout_s"),
+    ("perception: {dropouts: [[2, 1]]}", "perception.dropouts[0]"),
+    ("controller: {kp: [1, 2]}", "controller.kp"),
+    ("simulation: {duration_s: -1}", "simulation.duration_s"),
+    ("safety: {max_replans: -1}", "safety.max_replans"),
+    ("safety: {enabled: 1}", "safety.enabled"),
+])
+def test_bad_values_name_the_field(text, field):
+    with pytest.raises(ScenarioError, match=r"<data>") as e:
+        LoadScenario(data=text)
+    assert field in str(e.value)
+
+
+def test_errors_name_the_file(tmp_path):
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("safety: {threshold: -1}\n")
+    with pytest.raises(ScenarioError, match=r"bad\.yaml.*safety\.threshold"):
+        LoadScenario(bad)
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("safety: [\n")
+    with pytest.raises(ScenarioError, match=r"broken\.yaml: malformed YAML"):
+        LoadScenario(broken)
+
+
+def test_bad_override_is_an_error():
+    with pytest.raises(ScenarioError, match="key.path=value"):
+        LoadScenario("planar_clear", overrides=["safety.threshold"])
+    with pytest.raises(ScenarioError, match="unknown key 'safety.nope'"):
+        LoadScenario("planar_clear", overrides=["safety.nope=1"])
+    with pytest.raises(ScenarioError, match="humans.9"):
+        LoadScenario("planar_clear", overrides=["humans.9.radius=1"])
+
+
+def test_unknown_scenario_lists_the_builtins():
+    with pytest.raises(FileNotFoundError, match="planar_clear"):
+        LoadScenario("no_such_scenario")
+
+
+def test_exactly_one_source():
+    with pytest.raises(ValueError):
+        LoadScenario()
+    with pytest.raises(ValueError):
+        LoadScenario("planar_clear", data="name: x")

@@ -1,0 +1,127 @@
+"""The paper's planar scenarios end to end, judged through summary.json (issue: Figs. 5, 6).
+
+Each scenario is simulated once per module (with and without safety) and shared by the tests.
+"""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from drake_safety.run import SUMMARY_KEYS, SimulateScenario, WriteRunOutputs
+from drake_safety.scenario import LoadScenario
+from drake_safety.systems.safety_planner import Mode
+
+#: Without safety the contacts happen early: shorter runs keep the suite fast.
+NO_SAFETY_DURATION = {"planar_clear": 4.0, "planar_pass": 3.0, "planar_blocked": 4.0}
+
+
+@pytest.fixture(scope="module")
+def runs():
+    cache = {}
+
+    def get(name, safety=True):
+        key = (name, safety)
+        if key not in cache:
+            overrides = [] if safety else ["safety.enabled=false"]
+            scenario = LoadScenario(name, overrides=overrides)
+            cache[key] = SimulateScenario(
+                scenario, duration=None if safety else NO_SAFETY_DURATION[name])
+        return cache[key]
+
+    return get
+
+
+def test_clear_with_safety_clears_both_obstacles(runs):
+    s = runs("planar_clear").summary
+    assert not s["collision"]
+    assert s["min_distance_m"] > 0.05
+    assert s["cleared"], s["final_danger_index"]  # ends with every DI below DI_t
+    assert s["evasive_onsets"] >= 1
+    # The arm stays further from the lower, approaching obstacle (paper, Fig. 5).
+    d = s["min_distance_per_obstacle_m"]
+    assert d["lower"] > d["upper"]
+    # The goal stays out of reach: bounded re-attempts, then hold at the safest place.
+    assert s["goal_unreachable"] and not s["goal_reached"]
+    assert s["replan_requests"] == LoadScenario("planar_clear").safety.max_replans
+    assert s["final_joint_speed_rad_s"] < 0.02
+    assert s["joint_limits_respected"]
+    assert s["faults"] == 0
+
+
+def test_clear_ends_holding_not_livelocked(runs):
+    log = runs("planar_clear").log
+    mode = log["mode"][:, 0]
+    assert mode[-1] == Mode.HOLDING
+    # Once holding, no more evasion onsets: the status counter stays put.
+    holding = np.flatnonzero(mode == Mode.HOLDING)
+    assert np.all(log["status"][holding, 1] == log["status"][-1, 1])
+
+
+def test_clear_without_safety_hits_an_obstacle(runs):
+    s = runs("planar_clear", safety=False).summary
+    assert s["collision"]
+    assert s["evasive_onsets"] == 0 and s["time_evasive_s"] == 0.0
+
+
+def test_pass_evades_then_completes_the_task(runs):
+    s = runs("planar_pass").summary
+    assert not s["collision"]
+    assert s["evasive_onsets"] >= 1
+    assert s["replan_requests"] >= 1
+    assert s["goal_reached"], s["goal_error_rad"]
+    assert not s["goal_unreachable"]
+    assert s["cleared"]
+
+
+def test_pass_without_safety_makes_contact(runs):
+    assert runs("planar_pass", safety=False).summary["collision"]
+
+
+def test_blocked_settles_between_the_obstacles(runs):
+    r = runs("planar_blocked")
+    s, log = r.summary, r.log
+    assert not s["collision"]
+    assert s["final_joint_speed_rad_s"] < 1e-3  # settled: joint speeds ~ 0
+    # No oscillation over the last 2 s: joint angles move by less than a milliradian.
+    t = log["t"]
+    tail = log["measured_state"][t > t[-1] - 2.0, :3]
+    assert np.ptp(tail, axis=0).max() < 1e-3
+    # Balanced in DI: the two obstacles' danger at the end is similar; the arm is squeezed
+    # (DI above the threshold: it cannot clear them, paper Fig. 6).
+    assert not s["cleared"]
+    d = s["min_distance_per_obstacle_m"]
+    assert d["upper"] > 0 and d["lower"] > 0
+    assert not s["goal_reached"]
+
+
+def test_blocked_without_safety_hits_an_obstacle(runs):
+    assert runs("planar_blocked", safety=False).summary["collision"]
+
+
+def test_outputs_are_written(runs, tmp_path):
+    r = runs("planar_pass", safety=False)
+    WriteRunOutputs(r, tmp_path)
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert set(summary) == set(SUMMARY_KEYS)
+    with np.load(tmp_path / "log.npz", allow_pickle=False) as log:
+        assert log["t"].shape[0] == log["measured_state"].shape[0]
+        assert np.isfinite(log["commanded_state"]).all()
+    for png in ("joints.png", "distance.png", "danger_index.png", "mode.png"):
+        assert (tmp_path / png).stat().st_size > 10_000
+    assert not (tmp_path / "playback.html").exists()  # nothing recorded without meshcat
+
+
+@pytest.mark.parametrize("name", ["planar_clear", "planar_pass", "planar_blocked"])
+def test_control_path_is_finite_and_bounded(runs, name):
+    r = runs(name)
+    log = r.log
+    for key in ("commanded_state", "virtual_forces", "effort"):
+        assert np.isfinite(log[key]).all(), key
+    plant = r.diagram.GetSubsystemByName("station").GetSubsystemByName("plant")
+    limits = plant.GetEffortUpperLimits()
+    assert (np.abs(log["effort"]) <= limits + 1e-9).all()
+    v_limit = plant.GetVelocityUpperLimits()
+    assert (np.abs(log["commanded_state"][:, 3:]) <= v_limit + 1e-9).all()
