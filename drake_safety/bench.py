@@ -13,6 +13,7 @@ import time
 import numpy as np
 
 from drake_safety.danger import TABLE1, danger_index
+from drake_safety.robot_spheres import LoadRobotSpheres
 from drake_safety.spheres import SphereSet, find_critical_points
 
 
@@ -58,7 +59,7 @@ def run_benchmarks(quick: bool = False) -> dict:
                     np.repeat(np.arange(2), 10))
     t_cp = _best_time(lambda: find_critical_points(p_WR, r_R, link, obs), repeats * 10)
     t_cp_loop = _best_time(lambda: _critical_points_loop(p_WR, r_R, link, obs), repeats)
-    return {
+    results = {
         "machine": {"python": platform.python_version(), "processor": platform.machine()},
         "danger_index": {
             "n_points": n,
@@ -73,5 +74,50 @@ def run_benchmarks(quick: bool = False) -> dict:
             "python_loop_s": t_cp_loop,
             "speedup_vectorised_over_loop": t_cp_loop / t_cp,
             "fraction_of_1khz_tick": t_cp / 1e-3,
+        },
+    }
+    results.update(_bench_diagram(quick))
+    return results
+
+
+def _bench_diagram(quick: bool) -> dict:
+    """One danger evaluation on the planar arm, and the whole diagram with and without safety."""
+    from drake_safety.danger_evaluation import DangerEvaluation
+    from drake_safety.diagram import MovingMass
+    from drake_safety.run import SimulateScenario
+    from drake_safety.scenario import LoadScenario
+
+    scenario = LoadScenario("planar_clear")
+    off = LoadScenario("planar_clear", overrides=["safety.enabled=false"])
+    duration = 0.5 if quick else 2.0
+    r_on = SimulateScenario(scenario, duration=duration)
+    r_off = SimulateScenario(off, duration=duration)
+    plant = r_on.diagram.GetSubsystemByName("station").GetSubsystemByName("plant")
+
+    evaluation = DangerEvaluation(plant, LoadRobotSpheres(scenario.robot.spheres_url),
+                                  scenario.safety.danger_params(), MovingMass(plant))
+    humans = r_on.diagram.GetSubsystemByName("station").GetSubsystemByName("human_bodies")
+    obstacles = humans.true_spheres_at(1.0)
+    q, v = np.array([0.3, 0.1, -0.2]), np.array([0.5, 0.0, 0.0])
+    repeats = 200 if quick else 2000
+
+    def many():
+        for _ in range(repeats):
+            evaluation.evaluate(q, v, obstacles, 0.0, with_mass_matrix=True)
+
+    t_eval = _best_time(many, 3) / repeats
+    return {
+        "danger_evaluation": {
+            "critical_points": len(evaluation.evaluate(q, v, obstacles)),
+            "per_call_s": t_eval,
+            "fraction_of_1khz_tick": t_eval / 1e-3,
+        },
+        "diagram": {
+            "scenario": "planar_clear",
+            "simulated_s": duration,
+            "real_time_factor_safety_on": r_on.summary["real_time_factor"],
+            "real_time_factor_safety_off": r_off.summary["real_time_factor"],
+            "wall_time_ratio_on_over_off": r_on.summary["wall_time_s"]
+            / r_off.summary["wall_time_s"],
         },
     }

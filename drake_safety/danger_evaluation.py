@@ -7,6 +7,7 @@ trigger and the evasive motion always see the same numbers (DESIGN.md, data flow
 For each critical point (spheres.py) at robot state x = [q; v]:
 
     J_p              translational Jacobian of the robot point p_r (3 x n), from the plant
+                     (taken at the sphere's centre: the same along u, see ``evaluate``)
     v                = (J_p v - v_h) . u                 approach velocity (eq 3's v)
     I_CP = m_u       = 1 / (u^T J_p M^-1 J_p^T u)        effective mass (inertia.py; eq 5)
     DI               = f_D(d) f_V(v) f_I(m_u)            eq (6)
@@ -191,14 +192,17 @@ class DangerEvaluation:
             report = DangerReport.empty(self.nv, time, self.link_names)
             return (report, M) if with_mass_matrix else report
 
+        # Jacobians at the critical spheres' centres C (fixed in their body B). The robot point
+        # p_r = C + r u moves with v_C + w x (r u), and w x (r u) is perpendicular to u, so
+        # u^T J_p = u^T J_C: approach velocity, dd/dq and the effective mass along u are the
+        # same with J_C, which needs no per-tick change of frame.
         J = np.zeros((len(cps), 3, self.nv))
+        p_BC = self.spheres.p_BS[cps.robot_sphere]
         for k in np.unique(cps.link):
             rows = np.flatnonzero(cps.link == k)
-            X_BW = self.plant.EvalBodyPoseInWorld(self._context, self.bodies[k]).inverse()
-            p_BQ = X_BW.multiply(cps.p_robot[rows].T)  # (3, k)
             Jk = self.plant.CalcJacobianTranslationalVelocity(
-                self._context, JacobianWrtVariable.kV, self.frames[k], p_BQ, self.world,
-                self.world)
+                self._context, JacobianWrtVariable.kV, self.frames[k], p_BC[rows].T,
+                self.world, self.world)
             J[rows] = Jk.reshape(len(rows), 3, self.nv)
         v_robot = J @ v
         vel = approach_velocity(v_robot, cps.v_obstacle, cps.u)

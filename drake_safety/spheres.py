@@ -160,17 +160,18 @@ def find_critical_points(
         return CriticalPoints(z, z, z, z, np.zeros(0), z3, z3, z3, z3)
 
     delta = obstacles.p_WC[None, :, :] - p_WR[:, None, :]  # (N_r, N_h, 3), robot -> obstacle
-    centre = np.linalg.norm(delta, axis=2)
+    centre = np.sqrt(np.einsum("rhk,rhk->rh", delta, delta))
     d = centre - r_R[:, None] - obstacles.radii[None, :]
 
-    # Group every pair by (link, obstacle) and keep the smallest d in each group.
-    links, link_idx = np.unique(link_of_sphere, return_inverse=True)
+    # Group every pair by (link, obstacle) and keep the smallest d in each group: one sort of
+    # the flat pairs by (group, d), then the first pair of each group.
     obs, obs_idx = np.unique(obstacles.obstacle_ids, return_inverse=True)
-    group = (link_idx[:, None] * len(obs) + obs_idx[None, :]).ravel()
+    group = (link_of_sphere[:, None] * len(obs) + obs_idx[None, :]).ravel()
     order = np.lexsort((d.ravel(), group))
-    _, first = np.unique(group[order], return_index=True)
+    sorted_group = group[order]
+    first = np.flatnonzero(np.r_[True, sorted_group[1:] != sorted_group[:-1]])
     best = order[first]
-    i_r, i_h = np.unravel_index(best, d.shape)
+    i_r, i_h = np.divmod(best, n_h)
 
     dist_c = centre[i_r, i_h]
     u = np.where(

@@ -65,8 +65,8 @@ def joint_virtual_forces(di, distance_gradient, qdot, p: VirtualForceParams):
     2 (opposing, eq 8).
     """
     di = np.asarray(di, float).reshape(-1)
-    G = np.asarray(distance_gradient, float).reshape(di.shape[0], -1)
-    qdot = np.asarray(qdot, float)
+    qdot = np.asarray(qdot, float).reshape(-1)
+    G = np.asarray(distance_gradient, float).reshape(di.shape[0], qdot.shape[0])
     active = (di > p.activation)[:, None]
     plus = active & (G > p.min_gradient)
     minus = active & (G < -p.min_gradient)

@@ -102,7 +102,7 @@ def ref(arm):
 Q = np.array([0.3, -0.4, 0.6])
 V = np.array([0.4, -0.3, 0.5])
 # Two obstacles: a person of two spheres above the arm, one sphere in front of it.
-OBSTACLES = _obstacles([[0.5, 0.0, 0.55], [0.8, 0.0, 0.6], [1.0, 0.0, 0.1]],
+OBSTACLES = _obstacles([[0.5, 0.0, 0.55], [0.8, 0.0, 0.6], [1.25, 0.0, -0.05]],
                        [0.15, 0.12, 0.1], ids=[0, 0, 1])
 
 
@@ -235,12 +235,12 @@ def test_effective_mass_cap(arm, evaluation, ref):
     np.testing.assert_allclose(report.u[k], [-1, 0, 0], atol=1e-12)
     assert report.effective_mass[k] == CAP
     # a small cap bounds every row, larger rows keep their value
-    small = DangerEvaluation(plant, spheres, TABLE1, 0.5)
+    small = DangerEvaluation(plant, spheres, TABLE1, 2.3)
     report = small.evaluate(Q, V, OBSTACLES)
     for k in range(len(report)):
         m = ref.effective_mass(Q, report.link[k], report.p_robot[k], report.u[k])
-        assert report.effective_mass[k] == pytest.approx(min(m, 0.5), rel=1e-9)
-    assert (report.effective_mass == 0.5).any() and (report.effective_mass < 0.5).any()
+        assert report.effective_mass[k] == pytest.approx(min(m, 2.3), rel=1e-9)
+    assert (report.effective_mass == 2.3).sum() == 3 and (report.effective_mass < 2.3).sum() == 3
 
 
 def _f_d(d, p):

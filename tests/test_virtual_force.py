@@ -46,10 +46,8 @@ def test_no_active_point_is_damping_eq10():
     np.testing.assert_array_equal(case, [0, 0, 0])
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "BUG: virtual_force.py:68 reshape(di.shape[0], -1) raises ValueError for zero critical "
-    "points (no obstacles); the SafetyPlanner's evasive step then crashes"))
 def test_no_critical_points_at_all_is_damping_eq10():
+    # regression: reshape(0, -1) of the empty gradient used to raise ValueError
     qdot = np.array([0.5, -1.0, 2.0])
     force, case = _forces(np.zeros(0), np.zeros((0, 3)), qdot)
     np.testing.assert_allclose(force, -B * qdot)
