@@ -101,6 +101,29 @@ class DangerReport:
                             np.zeros((0, num_velocities)), tuple(link_names), tuple(problems))
 
 
+def SphereBodies(plant, robot_spheres: RobotSpheres, model_instance=None) -> list:
+    """The plant bodies carrying the robot spheres, in ``robot_spheres.body_names`` order.
+
+    Bodies are looked up in ``model_instance`` (default: the instance named by the spheres'
+    model name, if the plant has it; else by body name alone). Raises ValueError naming a
+    missing body.
+    """
+    name = robot_spheres.model_name
+    if model_instance is None and name and plant.HasModelInstanceNamed(name):
+        model_instance = plant.GetModelInstanceByName(name)
+    bodies = []
+    for body in robot_spheres.body_names:
+        if model_instance is None:
+            if not plant.HasBodyNamed(body):
+                raise ValueError(f"the plant has no body named {body!r} (robot spheres)")
+            bodies.append(plant.GetBodyByName(body))
+        else:
+            if not plant.HasBodyNamed(body, model_instance):
+                raise ValueError(f"model {name!r} has no body {body!r} (robot spheres)")
+            bodies.append(plant.GetBodyByName(body, model_instance))
+    return bodies
+
+
 class DangerEvaluation:
     """Evaluates the danger index of a MultibodyPlant arm against a SphereSet.
 
@@ -125,20 +148,7 @@ class DangerEvaluation:
         self.cap = float(effective_mass_cap)
         self.nq = plant.num_positions()
         self.nv = plant.num_velocities()
-        if model_instance is None and robot_spheres.model_name and plant.HasModelInstanceNamed(
-            robot_spheres.model_name
-        ):
-            model_instance = plant.GetModelInstanceByName(robot_spheres.model_name)
-        self.bodies = []
-        for name in robot_spheres.body_names:
-            if model_instance is None:
-                if not plant.HasBodyNamed(name):
-                    raise ValueError(f"the plant has no body named {name!r} (robot spheres)")
-                self.bodies.append(plant.GetBodyByName(name))
-            else:
-                if not plant.HasBodyNamed(name, model_instance):
-                    raise ValueError(f"model {robot_spheres.model_name!r} has no body {name!r}")
-                self.bodies.append(plant.GetBodyByName(name, model_instance))
+        self.bodies = SphereBodies(plant, robot_spheres, model_instance)
         self.frames = [b.body_frame() for b in self.bodies]
         self.world = plant.world_frame()
         self.link_names = tuple(robot_spheres.body_names)

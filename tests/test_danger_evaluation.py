@@ -9,28 +9,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable
 
 from drake_safety.danger import TABLE1
 from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
-from drake_safety.resources import AddDrakeSafetyPackage
-from drake_safety.robot_spheres import LoadRobotSpheres
 from drake_safety.spheres import SphereSet
 
 CAP = 4.5  # the arm's moving mass, what the diagram uses as the cap
-
-
-@pytest.fixture(scope="module")
-def arm():
-    plant = MultibodyPlant(0.0)
-    parser = Parser(plant)
-    AddDrakeSafetyPackage(parser)
-    parser.AddModels(url="package://drake_safety/planar_3dof.sdf")
-    plant.Finalize()
-    spheres = LoadRobotSpheres("package://drake_safety/planar_3dof.spheres.yaml")
-    return plant, spheres
 
 
 @pytest.fixture(scope="module")

@@ -16,14 +16,10 @@ import math
 
 import numpy as np
 import pytest
-from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 
 from drake_safety.danger import DangerParams
 from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
-from drake_safety.resources import AddDrakeSafetyPackage
-from drake_safety.robot_spheres import LoadRobotSpheres
 from drake_safety.spheres import SphereSet
 from drake_safety.systems.safety_planner import Mode, SafetyPlanner
 from drake_safety.virtual_force import VirtualForceParams
@@ -41,17 +37,6 @@ V_LIM = np.array([2.0, 2.0, 2.0])
 
 # status vector layout (SafetyPlanner docstring)
 REPLANS, ONSETS, FAULTS, UNREACHABLE, MAX_DI, FAULT_ACTIVE = range(6)
-
-
-@pytest.fixture(scope="module")
-def arm():
-    plant = MultibodyPlant(0.0)
-    parser = Parser(plant)
-    AddDrakeSafetyPackage(parser)
-    parser.AddModels(url="package://drake_safety/planar_3dof.sdf")
-    plant.Finalize()
-    spheres = LoadRobotSpheres("package://drake_safety/planar_3dof.spheres.yaml")
-    return plant, spheres
 
 
 @pytest.fixture(scope="module")

@@ -221,7 +221,7 @@ class SafetyPlanner(LeafSystem):
         planned_report = self.planned_report_input.Eval(context)
         measured_report = self.measured_report_input.Eval(context)
         obstacles = self.obstacles_input.Eval(context)
-        report = DangerReport.empty(n, t, self._evaluation.link_names)
+        report = None  # the danger at the commanded state, when evaluated this tick
         force = np.zeros(n)
 
         if not self._enabled:
@@ -229,7 +229,7 @@ class SafetyPlanner(LeafSystem):
                 q_c, v_c = x_p[:n], x_p[n:]
             x[:2 * n] = self._clamp_state(np.concatenate([q_c, v_c]))
             s[_S["max_di"]] = max(planned_report.max_di, measured_report.max_di)
-            self._store(state, x, force, report)
+            self._store(state, t, x, force, report)
             return
 
         reasons = self._fault_reasons(t, x_m, x_p, obstacles, (planned_report, measured_report))
@@ -259,9 +259,9 @@ class SafetyPlanner(LeafSystem):
                 q_c, v_c, force, report = self._evasive_step(t, q_c, v_c, obstacles)
                 mode = self._recovery(s, mode, report, measured_report, v_c, x_m[n:], plan_id)
         s[_S["mode"]] = mode
-        s[_S["max_di"]] = report.max_di
+        s[_S["max_di"]] = 0.0 if report is None else report.max_di
         x[:n], x[n:2 * n] = q_c, v_c
-        self._store(state, x, force, report)
+        self._store(state, t, x, force, report)
 
     def _recovery(self, s, mode, report, measured_report, v_c, v_m, plan_id) -> Mode:
         """Hold-then-replan logic of EVASIVE/HOLDING (updates the scalars s in place)."""
@@ -285,8 +285,10 @@ class SafetyPlanner(LeafSystem):
                 return Mode.HOLDING
         return mode
 
-    def _store(self, state, x, force, report):
+    def _store(self, state, t, x, force, report):
         n = self._n
+        if report is None:
+            report = DangerReport.empty(n, t, self._evaluation.link_names)
         x[2 * n:3 * n] = force
         if not np.isfinite(x).all():  # defensive: never emit NaN
             x = np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)

@@ -50,7 +50,7 @@ from pydrake.geometry import Cylinder, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import EventStatus, LeafSystem
 
-from drake_safety.danger_evaluation import DangerReport
+from drake_safety.danger_evaluation import DangerReport, SphereBodies
 from drake_safety.robot_spheres import RobotSpheres
 from drake_safety.spheres import SphereSet
 from drake_safety.systems.safety_planner import Mode
@@ -192,19 +192,7 @@ class SafetyVisualizer(LeafSystem):
         self._prefix = prefix
         self._nq = plant.num_positions()
 
-        model_instance = None
-        if robot_spheres.model_name and plant.HasModelInstanceNamed(robot_spheres.model_name):
-            model_instance = plant.GetModelInstanceByName(robot_spheres.model_name)
-        self._bodies = []
-        for name in robot_spheres.body_names:
-            if model_instance is None:
-                if not plant.HasBodyNamed(name):
-                    raise ValueError(f"the plant has no body named {name!r} (robot spheres)")
-                self._bodies.append(plant.GetBodyByName(name))
-            else:
-                if not plant.HasBodyNamed(name, model_instance):
-                    raise ValueError(f"model {robot_spheres.model_name!r} has no body {name!r}")
-                self._bodies.append(plant.GetBodyByName(name, model_instance))
+        self._bodies = SphereBodies(plant, robot_spheres)
         self._plant_context = plant.CreateDefaultContext()
 
         self.perceived_spheres_input = self.DeclareAbstractInputPort(
