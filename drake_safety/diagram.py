@@ -20,8 +20,6 @@ commanded_report, query_object.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.multibody.parsing import Parser
@@ -29,40 +27,36 @@ from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import ConstantVectorSource
 
 from drake_safety.danger_evaluation import DangerEvaluation
 from drake_safety.resources import AddDrakeSafetyPackage
 from drake_safety.robot_spheres import LoadRobotSpheres, RobotSpheres
-from drake_safety.scenario import Scenario, ScenarioError
+from drake_safety.scenario import Scenario, ScenarioError, ValidateScenario
 from drake_safety.systems.clearance_monitor import ClearanceMonitor
 from drake_safety.systems.danger_evaluator import DangerEvaluator
 from drake_safety.systems.effort_limiter import EffortLimiter
 from drake_safety.systems.gravity_compensation import GravityCompensation
 from drake_safety.systems.human_bodies import HumanBodies
 from drake_safety.systems.safety_planner import SafetyPlanner
+from drake_safety.systems.safety_visualizer import SafetyVisualizer
 from drake_safety.systems.sphere_perception import SpherePerception
 from drake_safety.systems.task_planner import TaskPlanner
 from drake_safety.virtual_force import VirtualForceParams
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class ArmModel:
-    """The arm: its plant (in the diagram), sphere sets and limits."""
+def AddArm(plant: MultibodyPlant, scenario: Scenario) -> RobotSpheres:
+    """Parses the scenario's arm into ``plant`` (not finalized); returns its sphere sets.
 
-    plant: MultibodyPlant
-    spheres: RobotSpheres
-    q_lower: np.ndarray
-    q_upper: np.ndarray
-    v_limit: np.ndarray
-    effort_limit: np.ndarray
-
-
-def AddArm(plant: MultibodyPlant, scenario: Scenario) -> ArmModel:
-    """Parses the scenario's arm into ``plant`` (not finalized) and loads its spheres."""
+    ``robot.model_url`` may be a ``package://`` URL or a file path.
+    """
     parser = Parser(plant)
     AddDrakeSafetyPackage(parser)
-    parser.AddModels(url=scenario.robot.model_url) if "://" in scenario.robot.model_url \
-        else parser.AddModels(scenario.robot.model_url)
+    url = scenario.robot.model_url
+    if "://" in url:
+        parser.AddModels(url=url)
+    else:
+        parser.AddModels(url)
     return LoadRobotSpheres(scenario.robot.spheres_url)
 
 
@@ -91,8 +85,6 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
     where = f"scenario '{scenario.name}'"
     if plant.num_positions() != n or plant.num_actuators() != n:
         raise ScenarioError(f"{where}: the arm must have one actuated 1-DoF joint per velocity")
-    from drake_safety.scenario import ValidateScenario
-
     ValidateScenario(scenario, where, num_joints=n)
     plant.SetDefaultPositions(np.asarray(scenario.robot.initial_q, float))
 
@@ -170,8 +162,6 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
     if c.gravity_compensation:
         builder.Connect(gravity.torque_output, limiter.feedforward_input)
     else:
-        from pydrake.systems.primitives import ConstantVectorSource
-
         zero = add(ConstantVectorSource(np.zeros(n)), "no_feedforward")
         builder.Connect(zero.get_output_port(), limiter.feedforward_input)
     builder.Connect(limiter.effort_output, plant.get_actuation_input_port())
@@ -181,8 +171,6 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
             builder, scene_graph, meshcat,
             MeshcatVisualizerParams(publish_period=scenario.visualization.publish_period,
                                     role=Role.kIllustration, prefix="visualizer"))
-        from drake_safety.systems.safety_visualizer import SafetyVisualizer
-
         vis = add(SafetyVisualizer(
             meshcat, plant, spheres, num_perceived_spheres=humans.num_spheres,
             num_critical_slots=len(spheres.body_names) * max(len(scenario.humans), 1),

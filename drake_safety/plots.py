@@ -55,7 +55,8 @@ def WriteRunPlots(result, out_dir) -> list[pathlib.Path]:
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
     ax.plot(t, log["max_di_measured"][:, 0], label="max DI (measured state)")
-    ax.plot(t, log["max_di_planned"][:, 0], "--", alpha=0.7, label="max DI (planned next state)")
+    ax.plot(t, log["max_di_planned"][:, 0], "--", alpha=0.7,
+            label="max DI (planned next state; discarded while evasive)")
     ax.axhline(s.safety.threshold, color="r", ls=":", label="DI_t")
     ax.set_yscale("symlog", linthresh=0.1)
     ax.set_ylim(bottom=0.0)
