@@ -83,7 +83,6 @@ def run_benchmarks(quick: bool = False) -> dict:
 def _bench_diagram(quick: bool) -> dict:
     """One danger evaluation on the planar arm, and the whole diagram with and without safety."""
     from drake_safety.danger_evaluation import DangerEvaluation
-    from drake_safety.diagram import MovingMass
     from drake_safety.run import SimulateScenario
     from drake_safety.scenario import LoadScenario
 
@@ -95,7 +94,7 @@ def _bench_diagram(quick: bool) -> dict:
     plant = r_on.diagram.GetSubsystemByName("station").GetSubsystemByName("plant")
 
     evaluation = DangerEvaluation(plant, LoadRobotSpheres(scenario.robot.spheres_url),
-                                  scenario.safety.danger_params(), MovingMass(plant))
+                                  scenario.safety.danger_params())
     humans = r_on.diagram.GetSubsystemByName("station").GetSubsystemByName("human_bodies")
     obstacles = humans.true_spheres_at(1.0)
     q, v = np.array([0.3, 0.1, -0.2]), np.array([0.5, 0.0, 0.0])

@@ -21,10 +21,10 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from pydrake.multibody.tree import JacobianWrtVariable
+from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
 
 from drake_safety.danger import DangerParams, distance_factor, inertia_factor, velocity_factor
-from drake_safety.inertia import DEFAULT_EFFECTIVE_MASS_CAP_KG, effective_masses
+from drake_safety.inertia import effective_masses
 from drake_safety.robot_spheres import RobotSpheres
 from drake_safety.spheres import SphereSet, approach_velocity, find_critical_points
 
@@ -101,6 +101,13 @@ class DangerReport:
                             np.zeros((0, num_velocities)), tuple(link_names), tuple(problems))
 
 
+def MovingMass(plant) -> float:
+    """Total mass of the bodies that joints move (not welded to the world) [kg]: the default
+    cap on the effective mass (a point backed by the fixed base cannot be moved anyway)."""
+    bodies = (plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies()))
+    return float(sum(b.default_mass() for b in bodies if not plant.IsAnchored(b)))
+
+
 def SphereBodies(plant, robot_spheres: RobotSpheres, model_instance=None) -> list:
     """The plant bodies carrying the robot spheres, in ``robot_spheres.body_names`` order.
 
@@ -134,18 +141,20 @@ class DangerEvaluation:
         plant: the finalized arm plant (its velocities are the arm's joints).
         robot_spheres: sphere sets on the arm's bodies.
         params: danger-index parameters.
-        effective_mass_cap: cap on I_CP [kg] (inertia.py).
+        effective_mass_cap: cap on I_CP [kg] (inertia.py); None = ``MovingMass(plant)``.
         model_instance: the arm's model instance (default: looked up by the spheres' model name,
             else bodies are found by name alone).
     """
 
     def __init__(self, plant, robot_spheres: RobotSpheres, params: DangerParams,
-                 effective_mass_cap: float = DEFAULT_EFFECTIVE_MASS_CAP_KG,
-                 model_instance=None):
+                 effective_mass_cap: float | None = None, model_instance=None):
         self.plant = plant
         self.params = params
         self.spheres = robot_spheres
-        self.cap = float(effective_mass_cap)
+        self.cap = float(MovingMass(plant) if effective_mass_cap is None
+                         else effective_mass_cap)
+        if not self.cap > 0:
+            raise ValueError(f"effective_mass_cap must be > 0, got {self.cap}")
         self.nq = plant.num_positions()
         self.nv = plant.num_velocities()
         self.bodies = SphereBodies(plant, robot_spheres, model_instance)
@@ -215,7 +224,12 @@ class DangerEvaluation:
                 self.world, self.world)
             J[rows] = Jk.reshape(len(rows), 3, self.nv)
         v_robot = J @ v
-        vel = approach_velocity(v_robot, cps.v_obstacle, cps.u)
+        with np.errstate(over="ignore", invalid="ignore"):
+            vel = approach_velocity(v_robot, cps.v_obstacle, cps.u)
+        if not np.isfinite(vel).all():  # finite inputs whose velocities overflow
+            report = DangerReport.empty(self.nv, time, self.link_names,
+                                        ("approach velocity overflows",))
+            return (report, M) if with_mass_matrix else report
         m_u = effective_masses(J, M, cps.u, self.cap)
         p = self.params
         f_d = np.asarray(distance_factor(cps.distance, p), float).reshape(-1)

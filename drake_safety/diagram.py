@@ -24,7 +24,6 @@ import numpy as np
 from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
-from pydrake.multibody.tree import BodyIndex
 from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
@@ -53,17 +52,42 @@ def AddArm(plant: MultibodyPlant, scenario: Scenario) -> RobotSpheres:
     parser = Parser(plant)
     AddDrakeSafetyPackage(parser)
     url = scenario.robot.model_url
-    if "://" in url:
-        parser.AddModels(url=url)
-    else:
-        parser.AddModels(url)
-    return LoadRobotSpheres(scenario.robot.spheres_url)
+    try:
+        if "://" in url:
+            parser.AddModels(url=url)
+        else:
+            parser.AddModels(url)
+    except RuntimeError as e:  # Drake's parser: missing file, unknown package, bad SDFormat
+        raise ScenarioError(f"scenario '{scenario.name}': robot.model_url {url!r} cannot be "
+                            f"loaded: {e}") from None
+    try:
+        return LoadRobotSpheres(scenario.robot.spheres_url)
+    except (OSError, ValueError) as e:
+        raise ScenarioError(f"scenario '{scenario.name}': robot.spheres_url: {e}") from None
 
 
-def MovingMass(plant: MultibodyPlant) -> float:
-    """Total mass of the bodies that joints move (not welded to the world) [kg]."""
-    bodies = (plant.get_body(BodyIndex(i)) for i in range(plant.num_bodies()))
-    return float(sum(b.default_mass() for b in bodies if not plant.IsAnchored(b)))
+def _CheckPidStability(plant, scenario: Scenario, where: str) -> None:
+    """An explicit PD on a discrete plant goes unstable when kd dt / M_jj >~ 1 (DRAKE_NOTES);
+    refuse such gains, checked at the initial configuration."""
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, np.asarray(scenario.robot.initial_q, float))
+    m_jj = np.diag(plant.CalcMassMatrix(context))
+    ratio = np.asarray(scenario.controller.kd, float) * scenario.simulation.time_step / m_jj
+    for j, r in enumerate(ratio):
+        if r >= 0.5:
+            raise ScenarioError(
+                f"{where}: controller.kd[{j}] = {scenario.controller.kd[j]} gives "
+                f"kd*dt/M_jj = {r:.2f} >= 0.5 on joint {j + 1} (M_jj = {m_jj[j]:.4f} kg m^2): "
+                "the discrete PID would go unstable; lower kd or the time step")
+
+
+def JointLimits(plant: MultibodyPlant):
+    """(q_lower, q_upper, v_limit, effort_limit) with finite defaults where the model has none
+    (+-pi rad, 2 rad/s, 100 N m)."""
+    return (_limits(plant, "GetPositionLowerLimits", -np.pi),
+            _limits(plant, "GetPositionUpperLimits", np.pi),
+            _limits(plant, "GetVelocityUpperLimits", 2.0),
+            _limits(plant, "GetEffortUpperLimits", 100.0))
 
 
 def _limits(plant, name, default):
@@ -88,25 +112,22 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
     ValidateScenario(scenario, where, num_joints=n)
     plant.SetDefaultPositions(np.asarray(scenario.robot.initial_q, float))
 
-    q_lower = _limits(plant, "GetPositionLowerLimits", -np.pi)
-    q_upper = _limits(plant, "GetPositionUpperLimits", np.pi)
-    v_limit = _limits(plant, "GetVelocityUpperLimits", 2.0)
-    effort = _limits(plant, "GetEffortUpperLimits", 100.0)
-    for k, q in enumerate(scenario.robot.initial_q):
-        if not q_lower[k] <= q <= q_upper[k]:
-            raise ScenarioError(f"{where}: robot.initial_q[{k}] = {q} is outside the joint "
-                                f"limits [{q_lower[k]:.3f}, {q_upper[k]:.3f}]")
+    q_lower, q_upper, v_limit, effort = JointLimits(plant)
+    configurations = [("robot.initial_q", scenario.robot.initial_q)] + [
+        (f"task.waypoints[{i}]", w) for i, w in enumerate(scenario.task.waypoints)]
+    for field, q_field in configurations:
+        for k, q in enumerate(q_field):
+            if not q_lower[k] <= q <= q_upper[k]:
+                raise ScenarioError(f"{where}: {field}[{k}] = {q} is outside the joint limits "
+                                    f"[{q_lower[k]:.3f}, {q_upper[k]:.3f}]")
+    _CheckPidStability(plant, scenario, where)
 
     sf = scenario.safety
     params = sf.danger_params()
     dt = scenario.simulation.control_period
 
-    mass_cap = sf.effective_mass_cap_kg
-    if mass_cap is None:
-        mass_cap = MovingMass(plant)
-
-    def evaluation():
-        return DangerEvaluation(plant, spheres, params, mass_cap)
+    def evaluation():  # cap None = the arm's moving mass (danger_evaluation.MovingMass)
+        return DangerEvaluation(plant, spheres, params, sf.effective_mass_cap_kg)
 
     def add(system, name):
         system.set_name(name)
@@ -130,6 +151,7 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
         evaluation(), forces, threshold=sf.threshold, q_lower=q_lower, q_upper=q_upper,
         v_limit=v_limit * sf.velocity_limit_scale, control_period=dt, hold_time=sf.hold_time_s,
         rest_speed=sf.rest_speed_rad_s, max_replans=sf.max_replans,
+        blocked_time=sf.blocked_time_s,
         stale_timeout=scenario.perception.stale_timeout_s, enabled=sf.enabled),
         "safety_planner")
     clearance = add(ClearanceMonitor(evaluation(), len(scenario.humans)), "clearance_monitor")
@@ -150,6 +172,7 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
     builder.Connect(state, safety.measured_state_input)
     builder.Connect(task.planned_state_output, safety.planned_state_input)
     builder.Connect(task.plan_id_output, safety.plan_id_input)
+    builder.Connect(task.plan_complete_output, safety.plan_complete_input)
     builder.Connect(planned.report_output, safety.planned_report_input)
     builder.Connect(measured.report_output, safety.measured_report_input)
     builder.Connect(perceived, safety.obstacles_input)

@@ -23,7 +23,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
-from drake_safety.diagram import MakeSafetyDiagram
+from drake_safety.diagram import JointLimits, MakeSafetyDiagram
 from drake_safety.scenario import Scenario
 from drake_safety.systems.safety_planner import Mode
 
@@ -49,7 +49,7 @@ SUMMARY_KEYS = {
     "evasive_onsets": "number of times the plan was discarded for the safety trajectory",
     "goal_reached": "final configuration within task.goal_tolerance_rad of the goal, at rest",
     "goal_error_rad": "max-norm error of the final configuration to the goal [rad]",
-    "goal_unreachable": "replans exhausted: the arm holds at the safest place",
+    "goal_unreachable": "the arm holds at the safest place (replans exhausted, or blocked)",
     "final_q": "final joint angles [rad]",
     "final_joint_speed_rad_s": "max |qdot| at the end [rad/s]",
     "replan_requests": "replans the safety system asked the task planner for",
@@ -134,9 +134,7 @@ def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: 
     goal = np.asarray(scenario.task.waypoints[-1], float)
     goal_error = float(np.abs(q[-1] - goal).max())
     final_speed = float(np.abs(v[-1]).max())
-    lower = plant.GetPositionLowerLimits()
-    upper = plant.GetPositionUpperLimits()
-    effort_limit = plant.GetEffortUpperLimits()
+    lower, upper, _, effort_limit = JointLimits(plant)
     final_di = float(log["max_di_measured"][-1, 0])
     summary = {
         "scenario": scenario.name,

@@ -10,6 +10,7 @@ Defaults live here, in the dataclasses; a scenario file only states what differs
 import dataclasses
 import math
 import pathlib
+import re
 import typing
 from dataclasses import field
 
@@ -17,6 +18,21 @@ import yaml
 from pydrake.common.yaml import yaml_load_typed
 
 from drake_safety.danger import DangerParams
+
+
+class _Loader(yaml.SafeLoader):
+    """PyYAML's safe loader with YAML 1.2 floats: ``1e-3`` is a number, not a string."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)?(?:\.[0-9_]*)?(?:[eE][-+]?[0-9]+)$"),
+    list("-+0123456789."),
+)
+
+
+def _yaml_load(text):
+    return yaml.load(text, Loader=_Loader)  # noqa: S506 - a SafeLoader subclass
 
 
 class ScenarioError(ValueError):
@@ -45,7 +61,8 @@ class TaskConfig:
     )
     times: list[float] = field(default_factory=lambda: [0.0, 4.0])
     goal_tolerance_rad: float = 0.02
-    #: Speed scale of a replanned trajectory: duration = max joint distance / this [rad/s].
+    #: Peak joint speed of a replanned trajectory [rad/s] (task_planner.py: a rest-to-rest
+    #: cubic lasting 1.5 x max joint distance / this).
     replan_speed_rad_s: float = 0.5
 
 
@@ -124,8 +141,11 @@ class SafetyConfig:
     hold_time_s: float = 0.5
     #: Joint speed below which the arm counts as at rest [rad/s].
     rest_speed_rad_s: float = 0.02
-    #: Evade-then-replan attempts before holding at the safest place (no livelock).
+    #: Evade-then-replan attempts (since the task last completed) before holding at the
+    #: safest place and reporting the goal unreachable (no livelock).
     max_replans: int = 3
+    #: At rest this long with DI still above DI_t = blocked: hold, goal unreachable [s].
+    blocked_time_s: float = 2.0
 
     def danger_params(self) -> DangerParams:
         return DangerParams(self.d_min, self.d_max, self.v_min, self.v_max, self.i_max,
@@ -246,7 +266,7 @@ def _apply_override(data: dict, assignment: str, where: str):
         raise ScenarioError(f"{where}: override '{assignment}' is not of the form key.path=value")
     key, text = assignment.split("=", 1)
     try:
-        value = yaml.safe_load(text)
+        value = _yaml_load(text)
     except yaml.YAMLError as e:
         raise ScenarioError(f"{where}: override '{assignment}': bad value: {e}") from None
     node = data
@@ -287,10 +307,13 @@ def LoadScenario(filename=None, data: str | None = None, overrides=()) -> Scenar
     else:
         where, text = "<data>", data
     try:
-        raw = yaml.safe_load(text)
+        raw = _yaml_load(text)
     except yaml.YAMLError as e:
         raise ScenarioError(f"{where}: malformed YAML: {e}") from None
     raw = {} if raw is None else raw
+    if not isinstance(raw, dict):
+        raise ScenarioError(f"{where}: a scenario must be a mapping of sections, got "
+                            f"{type(raw).__name__}")
     for assignment in overrides:
         try:
             _apply_override(raw, assignment, where)
@@ -323,6 +346,9 @@ def _finite(values) -> bool:
 
 def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | None = None):
     """Range checks that the types alone cannot express. Raises ScenarioError."""
+    _require(re.fullmatch(r"[A-Za-z0-9_.-]+", s.name or "") is not None
+             and s.name not in (".", ".."), where, "name",
+             f"must be letters, digits, '_', '-' or '.', got {s.name!r} (it names the output)")
     n = len(s.robot.initial_q) if num_joints is None else num_joints
     _require(_finite(s.robot.initial_q), where, "robot.initial_q", "must be finite numbers")
     _require(len(s.robot.initial_q) == n, where, "robot.initial_q", f"must have {n} entries")
@@ -335,6 +361,13 @@ def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | N
                  f"must be {n} finite joint angles")
     _require(_finite(t.times) and all(b > a for a, b in zip(t.times, t.times[1:], strict=False)),
              where, "task.times", "must be finite and strictly increasing")
+    _require(len(t.times) == 0 or t.times[0] >= 0, where, "task.times", "must start at >= 0")
+    _require(len(t.waypoints) == 0 or len(t.waypoints[0]) != n
+             or all(abs(a - b) <= 1e-6 for a, b in zip(t.waypoints[0], s.robot.initial_q,
+                                                         strict=True)),
+             where, "task.waypoints[0]",
+             f"must equal robot.initial_q {s.robot.initial_q} (the task starts where the arm "
+             "is; a jump would be a step command)")
     _require(t.goal_tolerance_rad > 0, where, "task.goal_tolerance_rad", "must be > 0")
     _require(t.replan_speed_rad_s > 0, where, "task.replan_speed_rad_s", "must be > 0")
     names = [h.name for h in s.humans]
@@ -347,6 +380,8 @@ def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | N
         _require(_finite([h.length]) and h.length >= 0, where, f"{f}.length", "must be >= 0")
         _require(h.shape != "capsule" or h.length > 0, where, f"{f}.length",
                  "must be > 0 for a capsule")
+        _require(h.shape != "sphere" or h.length == 0, where, f"{f}.length",
+                 "applies to capsules only (a sphere has just a radius)")
         _require(len(h.axis) == 3 and _finite(h.axis) and math.hypot(*h.axis) > 1e-9, where,
                  f"{f}.axis", "must be a non-zero 3-vector")
         _require(h.sphere_count >= 0, where, f"{f}.sphere_count", "must be >= 0")
@@ -372,6 +407,7 @@ def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | N
              "perception.radius_inflation_m", "must be >= 0")
     _require(_finite([p.stale_timeout_s]) and p.stale_timeout_s > 0, where,
              "perception.stale_timeout_s", "must be > 0")
+    _require(p.seed >= 0, where, "perception.seed", f"must be >= 0, got {p.seed}")
     for k, w in enumerate(p.dropouts):
         _require(len(w) == 2 and _finite(w) and w[1] > w[0], where, f"perception.dropouts[{k}]",
                  "must be [start, end] with end > start")
@@ -387,13 +423,16 @@ def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | N
                                                    and sf.effective_mass_cap_kg > 0),
              where, "safety.effective_mass_cap_kg", "must be > 0 (or null)")
     for name in ("km", "damping", "max_acceleration", "velocity_limit_scale",
-                 "min_distance_gradient", "hold_time_s", "rest_speed_rad_s"):
+                 "min_distance_gradient", "hold_time_s", "rest_speed_rad_s", "blocked_time_s"):
         v = getattr(sf, name)
         _require(_finite([v]) and v > 0, where, f"safety.{name}", f"must be > 0, got {v}")
     _require(_finite([sf.extra_damping]) and sf.extra_damping >= 0, where,
              "safety.extra_damping", "must be >= 0")
     _require(sf.activation is None or (_finite([sf.activation]) and sf.activation >= 0), where,
              "safety.activation", "must be >= 0 (or null for the threshold)")
+    _require(sf.activation is None or sf.activation <= sf.threshold, where, "safety.activation",
+             f"must be <= safety.threshold ({sf.threshold}): points between the two would "
+             "trigger evasion but never push the arm")
     _require(sf.velocity_limit_scale <= 1.0, where, "safety.velocity_limit_scale", "must be <= 1")
     _require(sf.max_replans >= 0, where, "safety.max_replans", "must be >= 0")
     c = s.controller
@@ -408,5 +447,11 @@ def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | N
              "must be > 0")
     _require(_finite([sim.control_period]) and sim.control_period > 0, where,
              "simulation.control_period", "must be > 0")
+    ratio = sim.control_period / sim.time_step
+    _require(ratio >= 1 - 1e-9 and abs(ratio - round(ratio)) < 1e-6, where,
+             "simulation.time_step",
+             f"must divide simulation.control_period ({sim.control_period}) a whole number of "
+             f"times, got {sim.time_step}: a coarser plant step would run the PID slower than "
+             "the control rate")
     _require(s.visualization.publish_period > 0, where, "visualization.publish_period",
              "must be > 0")

@@ -59,7 +59,10 @@ class SphereSet:
     validate: dataclasses.InitVar[bool] = True
 
     def problems(self) -> list[str]:
-        """What makes this set unusable (empty list: it is valid)."""
+        """What makes this set unusable (empty list: it is valid). Computed once."""
+        return list(self._problems)
+
+    def _find_problems(self) -> tuple[str, ...]:
         out = []
         for name in ("p_WC", "radii", "v_WC"):
             if not np.isfinite(getattr(self, name)).all():
@@ -68,13 +71,18 @@ class SphereSet:
             out.append("SphereSet.radii must be >= 0")
         if not np.isfinite(self.stamp):
             out.append(f"SphereSet.stamp must be finite, got {self.stamp}")
-        return out
+        return tuple(out)
 
     def __post_init__(self, validate: bool):
         p = _frozen_array("p_WC", self.p_WC, (3,))
         n = p.shape[0]
         r = _frozen_array("radii", self.radii, ())
         v = _frozen_array("v_WC", self.v_WC, (3,))
+        raw_ids = np.asarray(self.obstacle_ids)
+        if raw_ids.size and not np.issubdtype(raw_ids.dtype, np.integer):
+            if not (np.isfinite(raw_ids.astype(float)).all()
+                    and (raw_ids.astype(float) == np.round(raw_ids.astype(float))).all()):
+                raise ValueError("SphereSet.obstacle_ids must be integers")
         ids = _frozen_array("obstacle_ids", self.obstacle_ids, (), dtype=np.int64)
         for name, a in (("radii", r), ("v_WC", v), ("obstacle_ids", ids)):
             if a.shape[0] != n:
@@ -84,10 +92,9 @@ class SphereSet:
         object.__setattr__(self, "v_WC", v)
         object.__setattr__(self, "obstacle_ids", ids)
         object.__setattr__(self, "stamp", float(self.stamp))
-        if validate:
-            problems = self.problems()
-            if problems:
-                raise ValueError("; ".join(problems))
+        object.__setattr__(self, "_problems", self._find_problems())
+        if validate and self._problems:
+            raise ValueError("; ".join(self._problems))
 
     @staticmethod
     def empty(stamp: float = 0.0) -> SphereSet:

@@ -14,7 +14,7 @@ from drake_safety.systems.safety_planner import Mode
 def dropout_run():
     # Perception delivers nothing new from 0.5 s to 0.9 s while the arm is moving (nominal).
     scenario = LoadScenario("planar_pass", overrides=["perception.dropouts=[[0.5, 0.9]]"])
-    return SimulateScenario(scenario, duration=4.0)
+    return SimulateScenario(scenario)
 
 
 def test_stale_perception_stops_the_arm_and_records_a_fault(dropout_run):
@@ -34,12 +34,26 @@ def test_stale_perception_stops_the_arm_and_records_a_fault(dropout_run):
     assert np.isfinite(log["commanded_state"]).all() and np.isfinite(log["effort"]).all()
 
 
-def test_recovers_after_the_fault(dropout_run):
-    mode = dropout_run.log["mode"][:, 0]
-    t = dropout_run.log["t"]
-    after = mode[t > 1.0]
+def test_recovers_after_the_fault_and_completes_the_task(dropout_run):
+    s, log = dropout_run.summary, dropout_run.log
+    after = log["mode"][log["t"] > 1.0, 0]
     assert (after != Mode.FAULT).all()
-    assert not dropout_run.summary["collision"]
+    assert not s["collision"]
+    # The task resumes: a replan from where the arm stopped, then the evasion of the person,
+    # then the goal.
+    assert s["goal_reached"] and not s["goal_unreachable"]
+    assert s["replan_requests"] >= 2 and s["evasive_onsets"] >= 1
+
+
+def test_repeated_faults_do_not_use_up_the_replans():
+    """Five short dropouts (more than max_replans = 3): each recovery replans, none counts
+    against the livelock bound, and the task still completes."""
+    windows = [[0.3, 0.4], [0.6, 0.7], [2.0, 2.1], [5.0, 5.1], [6.0, 6.1]]
+    scenario = LoadScenario("planar_pass", overrides=[f"perception.dropouts={windows}"])
+    s = SimulateScenario(scenario).summary
+    assert s["faults"] == 5
+    assert s["replan_requests"] > scenario.safety.max_replans
+    assert s["goal_reached"] and not s["goal_unreachable"] and not s["collision"]
 
 
 def test_latency_and_noise_stay_safe():

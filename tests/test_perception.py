@@ -286,3 +286,18 @@ def test_velocity_filter_reduces_noise_and_tracks_constant_velocity():
     raw, filtered = run(0.0), run(0.05)
     assert filtered.std() < 0.1 * raw.std()
     assert abs(filtered.mean() - 0.5) < 0.05
+
+
+def test_corrupt_truth_is_passed_on_as_a_problem_not_raised():
+    """NaN in the measured scene must reach the safety planner as SphereSet.problems()
+    (a controlled stop), not raise inside a Drake event; the next good sample is clean."""
+    per = SpherePerception(PerceptionConfig(velocity_filter_s=0.05))
+    good = SphereSet([[1.0, 0.0, 0.0]], [0.1], [[0.0, 0.0, 0.0]], [0], stamp=0.0)
+    bad = SphereSet([[np.nan, 0.0, 0.0]], [0.1], [[0.0, 0.0, 0.0]], [0], stamp=0.001,
+                    validate=False)
+    first = per.measure(good, 0.0, 0, None)
+    corrupt = per.measure(bad, 0.001, 1, first)
+    assert corrupt.problems()
+    after = per.measure(good, 0.002, 2, corrupt)
+    assert not after.problems()
+    assert np.all(after.v_WC == 0.0)  # no differencing against the corrupt sample

@@ -82,7 +82,7 @@ class Rig:
         self.context = self.simulator.get_mutable_context()
         empty = DangerReport.empty(3)
         self.set(measured_state=measured, planned_state=measured if planned is None else planned,
-                 plan_id=plan_id, obstacles=obstacles,
+                 plan_id=plan_id, plan_complete=0.0, obstacles=obstacles,
                  planned_report=empty if planned_report is None else planned_report,
                  measured_report=empty if measured_report is None else measured_report)
         self.simulator.Initialize()
@@ -91,7 +91,7 @@ class Rig:
     def set(self, **values):
         for name, value in values.items():
             port = self.planner.GetInputPort(name)
-            if name == "plan_id":
+            if name in ("plan_id", "plan_complete"):
                 value = [float(value)]
             elif name.endswith("_state"):
                 value = np.asarray(value, float)
@@ -558,6 +558,13 @@ def test_livelock_bound_holds_and_reports_the_goal_unreachable(arm, reference):
     status = rig.status
     assert status[UNREACHABLE] == 1
     assert status[REPLANS] == 1 and rig.replan_request == 1  # no further request
+    # An obstacle still within D_max (but calm, DI < DI_t): it keeps holding, no request.
+    x = rig.commanded
+    tip = reference.robot_sphere_centres(x[:3])[-1]
+    lingering = _obstacles([tip + [0.0, 0.0, 0.065 + 0.05 + 0.12]])
+    report = reference.evaluate(x[:3], np.zeros(3), lingering)
+    assert report.min_distance < PARAMS.d_max and report.max_di < PARAMS.threshold
+    rig.set(obstacles=lingering, measured_report=report)
     rig.tick(3 * HOLD_TICKS)
     assert rig.mode == Mode.HOLDING and rig.replan_request == 1
     # while holding it still evades when danger returns (here: a sphere right above link1)
@@ -570,6 +577,40 @@ def test_livelock_bound_holds_and_reports_the_goal_unreachable(arm, reference):
     rig.tick()
     assert rig.mode == Mode.HOLDING
     assert rig.forces[0] < -1.0  # eq (7) pushes joint 1 down, away from the sphere
+
+
+def test_holding_resets_when_the_obstacles_leave(arm):
+    """With the attempts used up, only a scene with nothing within D_max (a new situation)
+    brings a replan; a finished task also resets the attempts."""
+    measured = np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0])
+    rig = Rig(arm, measured=measured, max_replans=0)
+    _evade_once(rig)
+    rig.tick(HOLD_TICKS)
+    assert rig.mode == Mode.HOLDING and rig.status[UNREACHABLE] == 1
+    assert rig.replan_request == 0
+    # FAR is nothing within D_max: after one more hold time, a replan (attempts reset).
+    rig.tick(HOLD_TICKS + 2)
+    assert rig.replan_request == 1
+    rig.set(plan_id=1)
+    rig.tick()
+    assert rig.mode == Mode.NOMINAL and rig.status[UNREACHABLE] == 0
+
+
+def test_fault_recovery_does_not_use_up_the_replans(arm):
+    measured = np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0])
+    rig = Rig(arm, measured=measured, max_replans=1, stale_timeout=0.005)
+    for k in range(3):  # three perception dropouts in a row, each followed by recovery
+        rig.set(obstacles=_obstacles([[3.0, 0.0, 3.0]], stamp=rig.next_tick_time - 0.01))
+        rig.tick(2)
+        assert rig.mode == Mode.FAULT
+        for _ in range(HOLD_TICKS + 5):
+            rig.set(obstacles=_obstacles([[3.0, 0.0, 3.0]], stamp=rig.next_tick_time))
+            rig.tick()
+        assert rig.replan_request == k + 1
+        rig.set(plan_id=k + 1)
+        rig.tick()
+        assert rig.mode == Mode.NOMINAL
+    assert rig.status[FAULTS] == 3 and rig.status[UNREACHABLE] == 0
 
 
 # ---------------------------------------------------------------------------- (h) disabled

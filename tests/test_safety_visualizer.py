@@ -162,7 +162,7 @@ def _build(meshcat, robot_spheres, prefix, *, obstacles=OBSTACLES, report="evalu
     parser.AddModels(url="package://drake_safety/planar_3dof.sdf")
     plant.Finalize()
     if isinstance(report, str):
-        report = DangerEvaluation(plant, robot_spheres, TABLE1).evaluate(Q, V, obstacles)
+        report = DangerEvaluation(plant, robot_spheres, TABLE1, 100.0).evaluate(Q, V, obstacles)
     vis = builder.AddSystem(SafetyVisualizer(
         meshcat, plant, robot_spheres, NUM_PERCEIVED, NUM_CRITICAL, TABLE1.threshold,
         publish_period=publish_period, prefix=prefix))
@@ -320,7 +320,7 @@ def test_rows_beyond_slots_are_ignored(meshcat, robot_spheres):
     AddDrakeSafetyPackage(parser)
     parser.AddModels(url="package://drake_safety/planar_3dof.sdf")
     plant.Finalize()
-    report = DangerEvaluation(plant, robot_spheres, TABLE1).evaluate(Q, V, OBSTACLES)
+    report = DangerEvaluation(plant, robot_spheres, TABLE1, 100.0).evaluate(Q, V, OBSTACLES)
     vis = builder.AddSystem(SafetyVisualizer(meshcat, plant, robot_spheres, 1, 2,
                                              TABLE1.threshold, prefix="few_slots"))
     diagram = builder.Build()

@@ -60,11 +60,39 @@ def test_overrides_apply_with_yaml_values():
     ("simulation: {duration_s: -1}", "simulation.duration_s"),
     ("safety: {max_replans: -1}", "safety.max_replans"),
     ("safety: {enabled: 1}", "safety.enabled"),
+    ("safety: {activation: 0.5}", "safety.activation"),
+    ("safety: {blocked_time_s: 0}", "safety.blocked_time_s"),
+    ("name: ../escape", "name"),
+    ("robot: {initial_q: [0.1, 0, 0]}", "task.waypoints[0]"),
+    ("task: {times: [-1, 4]}", "task.times"),
+    ("simulation: {time_step: 0.01}", "simulation.time_step"),
+    ("simulation: {time_step: 0.0003}", "simulation.time_step"),
+    ("humans: [{shape: sphere, length: 2}]", "humans[0].length"),
+    ("perception: {seed: -1}", "perception.seed"),
+    ("perception: {velocity_filter_s: -1}", "perception.velocity_filter_s"),
 ])
 def test_bad_values_name_the_field(text, field):
     with pytest.raises(ScenarioError, match=r"<data>") as e:
         LoadScenario(data=text)
     assert field in str(e.value)
+
+
+def test_exponent_floats_are_numbers():
+    """YAML 1.2 floats: PyYAML alone reads 1e-3 as a string."""
+    s = LoadScenario(data="safety: {min_distance_gradient: 1e-4}\nsimulation: {time_step: 5e-4}",
+                     overrides=["safety.hold_time_s=2.5e-1"])
+    assert s.safety.min_distance_gradient == 1e-4
+    assert s.simulation.time_step == 5e-4
+    assert s.safety.hold_time_s == 0.25
+
+
+def test_a_finer_plant_step_is_allowed():
+    assert LoadScenario(data="simulation: {time_step: 0.0005}").simulation.time_step == 5e-4
+
+
+def test_top_level_must_be_a_mapping():
+    with pytest.raises(ScenarioError, match="mapping"):
+        LoadScenario(data="[1, 2]", overrides=["simulation.duration_s=1"])
 
 
 def test_errors_name_the_file(tmp_path):

@@ -10,6 +10,8 @@ import json
 import numpy as np
 import pytest
 
+from drake_safety.danger_evaluation import DangerEvaluation
+from drake_safety.robot_spheres import LoadRobotSpheres
 from drake_safety.run import SUMMARY_KEYS, SimulateScenario, WriteRunOutputs
 from drake_safety.scenario import LoadScenario
 from drake_safety.systems.safety_planner import Mode
@@ -52,12 +54,20 @@ def test_clear_with_safety_clears_both_obstacles(runs):
 
 
 def test_clear_ends_holding_not_livelocked(runs):
+    """Bounded evade-replan cycles: max_replans attempts, then the arm holds still for good."""
     log = runs("planar_clear").log
-    mode = log["mode"][:, 0]
-    assert mode[-1] == Mode.HOLDING
-    # Once holding, no more evasion onsets: the status counter stays put.
+    t, mode, status = log["t"], log["mode"][:, 0], log["status"]
+    max_replans = LoadScenario("planar_clear").safety.max_replans
     holding = np.flatnonzero(mode == Mode.HOLDING)
-    assert np.all(log["status"][holding, 1] == log["status"][-1, 1])
+    assert holding.size and mode[-1] == Mode.HOLDING
+    assert (mode[holding[0]:] == Mode.HOLDING).all()  # it never leaves: no livelock
+    # One evasion per plan: the first and each of the max_replans replans.
+    onsets = np.count_nonzero((mode[1:] == Mode.EVASIVE) & (mode[:-1] == Mode.NOMINAL))
+    assert onsets == max_replans + 1 == status[-1, 1]
+    assert (status[holding, 0] == max_replans).all()  # no request once holding
+    # While holding the arm is still: the commanded velocity is ~0 after settling.
+    settled = holding[t[holding] > t[holding[0]] + 0.5]
+    assert np.abs(log["commanded_state"][settled, 3:]).max() < 1e-3
 
 
 def test_clear_without_safety_hits_an_obstacle(runs):
@@ -89,12 +99,23 @@ def test_blocked_settles_between_the_obstacles(runs):
     t = log["t"]
     tail = log["measured_state"][t > t[-1] - 2.0, :3]
     assert np.ptp(tail, axis=0).max() < 1e-3
-    # Balanced in DI: the two obstacles' danger at the end is similar; the arm is squeezed
-    # (DI above the threshold: it cannot clear them, paper Fig. 6).
-    assert not s["cleared"]
-    d = s["min_distance_per_obstacle_m"]
-    assert d["upper"] > 0 and d["lower"] > 0
-    assert not s["goal_reached"]
+    # It cannot clear them (DI stays above DI_t, paper Fig. 6): after blocked_time_s at rest
+    # it holds at this safest place and reports the goal unreachable.
+    assert not s["cleared"] and s["final_danger_index"] > LoadScenario(
+        "planar_blocked").safety.threshold
+    assert s["goal_unreachable"] and not s["goal_reached"]
+    assert log["mode"][-1, 0] == Mode.HOLDING
+    # Balanced in DI: the worst critical point of each obstacle has the same danger (eq 8).
+    station = r.diagram.GetSubsystemByName("station")
+    plant = station.GetSubsystemByName("plant")
+    humans = station.GetSubsystemByName("human_bodies")
+    scenario = r.scenario
+    evaluation = DangerEvaluation(plant, LoadRobotSpheres(scenario.robot.spheres_url),
+                                  scenario.safety.danger_params())
+    x = log["measured_state"][-1]
+    report = evaluation.evaluate(x[:3], x[3:], humans.true_spheres_at(t[-1]))
+    di_upper, di_lower = (report.di[report.obstacle == k].max() for k in (0, 1))
+    assert di_upper == pytest.approx(di_lower, rel=0.01)
 
 
 def test_blocked_without_safety_hits_an_obstacle(runs):

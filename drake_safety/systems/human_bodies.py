@@ -29,7 +29,7 @@ from pydrake.geometry import (
     Sphere,
 )
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from drake_safety.motion import KeyframeMotion
 from drake_safety.obstacle_spheres import body_spheres
@@ -92,6 +92,8 @@ class HumanBodies(LeafSystem):
         self._p_BS = (np.concatenate([p for p, _ in spheres]) if spheres
                       else np.zeros((0, 3)))
         self._radii = (np.concatenate([r for _, r in spheres]) if spheres else np.zeros(0))
+        self._first_sphere = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64) \
+            if len(counts) else np.zeros(0, np.int64)
 
         self._source_id = scene_graph.RegisterSource(source_name)
         self.frame_ids = []
@@ -113,6 +115,13 @@ class HumanBodies(LeafSystem):
             self.geometry_ids.append(geometry_id)
 
         time_only = {self.time_ticket()}
+        # The true spheres at the context time, computed once per time for all three ports.
+        self._spheres_cache = self.DeclareCacheEntry(
+            "true_spheres_at_t",
+            ValueProducer(allocate=lambda: AbstractValue.Make(SphereSet.empty()),
+                          calc=lambda context, value: value.set_value(
+                              self.true_spheres_at(context.get_time()))),
+            prerequisites_of_calc=time_only)
         self.geometry_pose_output = self.DeclareAbstractOutputPort(
             "geometry_pose", lambda: AbstractValue.Make(FramePoseVector()),
             self._calc_geometry_pose, prerequisites_of_calc=time_only)
@@ -158,15 +167,19 @@ class HumanBodies(LeafSystem):
             stamp=t,
         )
 
+    def _body_positions(self, context) -> np.ndarray:
+        """(num_bodies, 3) reference points at the context time, from the cached spheres."""
+        spheres = self._spheres_cache.Eval(context)
+        return spheres.p_WC[self._first_sphere] - self._p_BS[self._first_sphere]
+
     def _calc_geometry_pose(self, context, output):
         poses = output.get_mutable_value()
         poses.clear()
-        p_WB = self.body_positions_at(context.get_time())
-        for frame_id, p in zip(self.frame_ids, p_WB, strict=True):
+        for frame_id, p in zip(self.frame_ids, self._body_positions(context), strict=True):
             poses.set_value(frame_id, RigidTransform(p))
 
     def _calc_true_spheres(self, context, output):
-        output.set_value(self.true_spheres_at(context.get_time()))
+        output.set_value(self._spheres_cache.Eval(context))
 
     def _calc_positions(self, context, output):
-        output.SetFromVector(self.body_positions_at(context.get_time()).reshape(-1))
+        output.SetFromVector(self._body_positions(context).reshape(-1))

@@ -10,13 +10,23 @@ Every control tick (DESIGN.md, "The algorithm as this project reads the paper"):
   qddot_j = F_j / M_jj, and the commanded state is integrated and clamped (virtual_force.py).
   Once every DI (commanded and measured) stays below DI_t with the arm at rest for
   ``hold_time_s``, a replan is requested; the planner answers with a plan whose id matches the
-  request, and the mode returns to NOMINAL. After ``max_replans`` requests the arm HOLDS at the
-  safest place (still evading if danger returns) and reports the goal unreachable: evading
-  again and again on the same obstacle never becomes a livelock.
+  request, and the mode returns to NOMINAL.
+* HOLDING: evasive motion continues (the arm still evades if danger returns) but the goal is
+  reported unreachable. Entered (a) when the danger-triggered replans since the task last
+  completed reach ``max_replans``: evading again and again on the same obstacle never becomes
+  a livelock; or (b) when the arm has been at rest for ``blocked_time_s`` with DI still above
+  DI_t: the safety trajectory found the "safest" stable place but cannot clear the obstacles
+  (paper Fig. 6). From (b) a calm hold leads to a replan while attempts remain. With attempts
+  used up, only a scene with no obstacle within D_max of the arm for ``hold_time_s`` (a new
+  situation) resets them and requests a replan.
 * FAULT: NaN/inf in any input, an invalid SphereSet or a danger report with problems, or
   perception older than ``stale_timeout_s`` => a controlled stop (eq 10 damping on every joint
   at the commanded state) and a fault recorded. When valid, fresh data returns the mode goes
-  to EVASIVE, from where the normal recovery (rest, hold, replan) resumes the task.
+  to EVASIVE (HOLDING if the goal was already unreachable), from where the normal recovery
+  (rest, hold, replan) resumes the task. A replan that only recovers from a fault does not
+  count against ``max_replans``.
+
+The attempt count is reset when the task planner reports its plan complete in NOMINAL.
 
 Why integrate a commanded state rather than the measured one, and why points act only above
 DI_t: see DESIGN.md (the literal readings diverge or never settle). Eq (10)'s qdot is the
@@ -56,7 +66,7 @@ class Mode(enum.IntEnum):
 # Layout of the scalar part of the discrete state (after q_c, qdot_c, forces).
 _SCALARS = (
     "mode", "hold_timer", "replan_requests", "evasive_onsets", "faults", "goal_unreachable",
-    "max_di", "fault_active", "awaiting_plan",
+    "max_di", "fault_active", "awaiting_plan", "attempts", "stuck_timer", "after_fault",
 )
 _S = {name: k for k, name in enumerate(_SCALARS)}
 
@@ -68,6 +78,7 @@ class SafetyPlanner(LeafSystem):
         measured_state: [q; qdot] of the arm (2n).
         planned_state: the task planner's [q; qdot] at the current time (2n).
         plan_id: the id of the plan the task planner is executing (1).
+        plan_complete: 1 once the task planner's current plan has run to its end (1).
         planned_report: DangerReport at the planner's proposed next state (abstract).
         measured_report: DangerReport at the measured state (abstract).
         obstacles: the perceived SphereSet (abstract).
@@ -78,15 +89,17 @@ class SafetyPlanner(LeafSystem):
         virtual_forces: F_j of eqs (7), (8), (10) of the last evasive tick, 0 otherwise (n).
         replan_request: count of replans requested (1); the task planner replans when it
             exceeds its plan id.
-        status: [replan_requests, evasive_onsets, faults, goal_unreachable, max_di_commanded,
-            fault_active] (6).
+        status: [replan_requests, evasive_onsets, faults, goal_unreachable, max_di,
+            fault_active] (6); max_di is the largest DI the planner acted on this tick (at the
+            planned next state in NOMINAL, at the commanded state otherwise, 0 in FAULT).
         commanded_report: DangerReport at the commanded state (abstract, for visualisation).
     """
 
     def __init__(self, evaluation: DangerEvaluation, forces: VirtualForceParams, *,
                  threshold: float, q_lower, q_upper, v_limit, control_period: float = 1e-3,
                  hold_time: float = 0.5, rest_speed: float = 0.02, max_replans: int = 3,
-                 stale_timeout: float = 0.05, enabled: bool = True):
+                 stale_timeout: float = 0.05, blocked_time: float = 2.0,
+                 enabled: bool = True):
         super().__init__()
         n = evaluation.nv
         self._n = n
@@ -105,19 +118,22 @@ class SafetyPlanner(LeafSystem):
         if not (self._q_lower <= self._q_upper).all():
             raise ValueError("SafetyPlanner q_lower must be <= q_upper")
         if not (control_period > 0 and hold_time >= 0 and rest_speed > 0 and stale_timeout > 0
-                and max_replans >= 0):
+                and max_replans >= 0 and blocked_time > 0):
             raise ValueError("SafetyPlanner timing parameters must be positive")
         self._dt = float(control_period)
         self._hold_time = float(hold_time)
         self._rest_speed = float(rest_speed)
         self._max_replans = int(max_replans)
         self._stale_timeout = float(stale_timeout)
+        self._blocked_time = float(blocked_time)
+        self._d_max = evaluation.params.d_max
         self._enabled = bool(enabled)
 
         empty = DangerReport.empty(n)
         self.measured_state_input = self.DeclareVectorInputPort("measured_state", 2 * n)
         self.planned_state_input = self.DeclareVectorInputPort("planned_state", 2 * n)
         self.plan_id_input = self.DeclareVectorInputPort("plan_id", 1)
+        self.plan_complete_input = self.DeclareVectorInputPort("plan_complete", 1)
         self.planned_report_input = self.DeclareAbstractInputPort(
             "planned_report", AbstractValue.Make(empty))
         self.measured_report_input = self.DeclareAbstractInputPort(
@@ -173,12 +189,14 @@ class SafetyPlanner(LeafSystem):
         v = np.clip(x[n:2 * n], -self._v_limit, self._v_limit)
         return np.concatenate([q, v])
 
-    def _fault_reasons(self, t, x_m, x_p, obstacles, reports) -> list[str]:
+    def _fault_reasons(self, t, x_m, x_p, plan_id, obstacles, reports) -> list[str]:
         reasons = []
         if not np.isfinite(x_m).all():
             reasons.append("measured state is not finite")
         if not np.isfinite(x_p).all():
             reasons.append("planned state is not finite")
+        if not np.isfinite(plan_id):
+            reasons.append("plan id is not finite")
         reasons += obstacles.problems()
         for r in reports:
             reasons += list(r.problems)
@@ -218,10 +236,11 @@ class SafetyPlanner(LeafSystem):
         x_m = self.measured_state_input.Eval(context)
         x_p = self.planned_state_input.Eval(context)
         plan_id = float(self.plan_id_input.Eval(context)[0])
+        plan_complete = float(self.plan_complete_input.Eval(context)[0]) > 0.5
         planned_report = self.planned_report_input.Eval(context)
         measured_report = self.measured_report_input.Eval(context)
         obstacles = self.obstacles_input.Eval(context)
-        report = None  # the danger at the commanded state, when evaluated this tick
+        report = None  # the danger the planner acted on this tick
         force = np.zeros(n)
 
         if not self._enabled:
@@ -232,7 +251,8 @@ class SafetyPlanner(LeafSystem):
             self._store(state, t, x, force, report)
             return
 
-        reasons = self._fault_reasons(t, x_m, x_p, obstacles, (planned_report, measured_report))
+        reasons = self._fault_reasons(t, x_m, x_p, plan_id, obstacles,
+                                      (planned_report, measured_report))
         if reasons:
             if mode != Mode.FAULT:
                 s[_S["faults"]] += 1
@@ -240,19 +260,23 @@ class SafetyPlanner(LeafSystem):
                     q_c, v_c = np.split(self._clamp_state(x_m), 2)
             mode = Mode.FAULT
             s[_S["fault_active"]] = 1.0
-            s[_S["hold_timer"]] = 0.0
+            s[_S["hold_timer"]] = s[_S["stuck_timer"]] = 0.0
+            s[_S["awaiting_plan"]] = 0.0  # re-request after recovery, from where it stopped
             q_c, v_c, force = self._stop_step(q_c, v_c)
         else:
             s[_S["fault_active"]] = 0.0
             if mode == Mode.FAULT:
                 mode = Mode.HOLDING if s[_S["goal_unreachable"]] else Mode.EVASIVE
+                s[_S["after_fault"]] = 1.0
             if mode == Mode.NOMINAL and max(planned_report.max_di,
                                             measured_report.max_di) > self._threshold:
                 mode = Mode.EVASIVE
                 s[_S["evasive_onsets"]] += 1
-                s[_S["hold_timer"]] = 0.0
+                s[_S["hold_timer"]] = s[_S["stuck_timer"]] = 0.0
                 q_c, v_c = np.split(self._clamp_state(x_m), 2)
             if mode == Mode.NOMINAL:
+                if plan_complete:
+                    s[_S["attempts"]] = 0.0
                 q_c, v_c = np.split(self._clamp_state(x_p), 2)
                 report = planned_report
             else:
@@ -263,34 +287,66 @@ class SafetyPlanner(LeafSystem):
         x[:n], x[n:2 * n] = q_c, v_c
         self._store(state, t, x, force, report)
 
+    def _request_replan(self, s, counts: bool):
+        s[_S["replan_requests"]] += 1
+        s[_S["awaiting_plan"]] = 1.0
+        if counts:
+            s[_S["attempts"]] += 1
+        s[_S["hold_timer"]] = s[_S["stuck_timer"]] = s[_S["after_fault"]] = 0.0
+
     def _recovery(self, s, mode, report, measured_report, v_c, v_m, plan_id) -> Mode:
-        """Hold-then-replan logic of EVASIVE/HOLDING (updates the scalars s in place)."""
+        """Hold-then-replan logic of EVASIVE and HOLDING (updates the scalars s in place)."""
         if s[_S["awaiting_plan"]]:
             if plan_id >= s[_S["replan_requests"]]:  # the planner answered
                 s[_S["awaiting_plan"]] = 0.0
-                s[_S["hold_timer"]] = 0.0
+                s[_S["goal_unreachable"]] = 0.0
                 return Mode.NOMINAL
             return mode
-        calm = (max(report.max_di, measured_report.max_di) <= self._threshold
-                and np.abs(v_c).max() < self._rest_speed
-                and np.abs(v_m).max() < self._rest_speed)
-        s[_S["hold_timer"]] = s[_S["hold_timer"]] + self._dt if calm else 0.0
-        if mode == Mode.EVASIVE and s[_S["hold_timer"]] >= self._hold_time - 1e-12:
-            s[_S["hold_timer"]] = 0.0
-            if s[_S["replan_requests"]] < self._max_replans:
-                s[_S["replan_requests"]] += 1
-                s[_S["awaiting_plan"]] = 1.0
-            else:
-                s[_S["goal_unreachable"]] = 1.0
+        max_di = max(report.max_di, measured_report.max_di)
+        if max_di > self._threshold:
+            s[_S["after_fault"]] = 0.0  # danger again: this is an evasion, not a recovery
+        at_rest = (np.abs(v_c).max() < self._rest_speed
+                   and np.abs(v_m).max() < self._rest_speed)
+        calm = at_rest and max_di <= self._threshold
+        dt = self._dt
+        s[_S["hold_timer"]] = s[_S["hold_timer"]] + dt if calm else 0.0
+        s[_S["stuck_timer"]] = s[_S["stuck_timer"]] + dt if (at_rest and not calm) else 0.0
+        held = s[_S["hold_timer"]] >= self._hold_time - 1e-12
+        recovering = bool(s[_S["after_fault"]])
+        attempts_left = recovering or s[_S["attempts"]] < self._max_replans
+
+        if held and attempts_left:
+            self._request_replan(s, counts=not recovering)
+            return mode  # EVASIVE or HOLDING until the planner answers with the new plan
+        if mode == Mode.EVASIVE:
+            if s[_S["stuck_timer"]] >= self._blocked_time - 1e-12:
+                s[_S["goal_unreachable"]] = 1.0  # blocked: the safest place is not safe
+                s[_S["stuck_timer"]] = 0.0
                 return Mode.HOLDING
+            if held:  # calm, but the attempts are used up
+                s[_S["goal_unreachable"]] = 1.0
+                s[_S["hold_timer"]] = 0.0
+                return Mode.HOLDING
+            return mode
+        # HOLDING with the attempts used up: only a cleared scene (a new situation) resets them.
+        if held and self._nothing_within_d_max(report, measured_report):
+            s[_S["attempts"]] = 0.0
+            self._request_replan(s, counts=False)
         return mode
+
+    def _nothing_within_d_max(self, *reports) -> bool:
+        return all(r.distance.size == 0 or r.distance.min() > self._d_max for r in reports)
 
     def _store(self, state, t, x, force, report):
         n = self._n
         if report is None:
             report = DangerReport.empty(n, t, self._evaluation.link_names)
         x[2 * n:3 * n] = force
-        if not np.isfinite(x).all():  # defensive: never emit NaN
-            x = np.nan_to_num(x, nan=0.0, posinf=0.0, neginf=0.0)
+        if not np.isfinite(x).all():  # defensive, unreachable by design: never emit NaN
+            previous = state.get_discrete_state(self._xs).value()
+            q_prev = previous[:n] if np.isfinite(previous[:n]).all() else np.zeros(n)
+            x[:n] = np.where(np.isfinite(x[:n]), x[:n], q_prev)  # hold where it was
+            x[n:3 * n] = np.where(np.isfinite(x[n:3 * n]), x[n:3 * n], 0.0)
+            x[3 * n:] = np.nan_to_num(x[3 * n:])
         state.get_mutable_discrete_state(self._xs).SetFromVector(x)
         state.get_mutable_abstract_state(self._report_index).set_value(report)

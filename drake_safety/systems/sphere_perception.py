@@ -173,7 +173,7 @@ class SpherePerception(LeafSystem):
         if cfg.noise_std_m > 0 and len(truth):
             p_WC = p_WC + self._rng(tick).normal(0.0, cfg.noise_std_m, size=p_WC.shape)
         v_WC = np.zeros_like(p_WC)
-        if (previous is not None and len(previous) == len(truth)
+        if (previous is not None and not previous.problems() and len(previous) == len(truth)
                 and np.array_equal(previous.obstacle_ids, truth.obstacle_ids)
                 and t > previous.stamp):
             h = t - previous.stamp
@@ -181,8 +181,10 @@ class SpherePerception(LeafSystem):
             if cfg.velocity_filter_s > 0:  # first-order low-pass, time constant tau
                 alpha = h / (cfg.velocity_filter_s + h)
                 v_WC = previous.v_WC + alpha * (v_WC - previous.v_WC)
+        # validate=False: a corrupt measurement (NaN, inf) is passed on, not raised inside a
+        # Drake event; the safety planner sees it through SphereSet.problems() and stops.
         return SphereSet(p_WC, truth.radii + cfg.radius_inflation_m, v_WC,
-                         truth.obstacle_ids, stamp=t)
+                         truth.obstacle_ids, stamp=t, validate=False)
 
     def _delivered_index(self, samples: tuple[SphereSet, ...], now: float) -> int:
         """Index of the newest sample old enough to be delivered at ``now``, or -1."""

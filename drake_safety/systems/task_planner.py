@@ -56,7 +56,8 @@ def _state_at(traj: PiecewisePolynomial, t: float) -> np.ndarray:
 class TaskPlanner(LeafSystem):
     """Input ports: ``measured_state`` (2n), ``replan_request`` (1).
     Output ports: ``planned_state`` ([q; qdot] now, 2n), ``planned_next_state`` ([q; qdot] one
-    control period ahead: what the safety system checks), ``plan_id`` (1)."""
+    control period ahead: what the safety system checks), ``plan_id`` (1), ``plan_complete``
+    (1 once the current plan has run to its end, else 0)."""
 
     def __init__(self, times, waypoints, *, control_period: float = 1e-3,
                  replan_speed: float = 0.5, min_duration: float = 1.0):
@@ -86,6 +87,8 @@ class TaskPlanner(LeafSystem):
         self.plan_id_output = self.DeclareVectorOutputPort(
             "plan_id", 1, self._calc_id,
             prerequisites_of_calc={self.abstract_state_ticket(self._plan_index)})
+        self.plan_complete_output = self.DeclareVectorOutputPort(
+            "plan_complete", 1, self._calc_complete, prerequisites_of_calc=deps)
 
     @property
     def goal(self) -> np.ndarray:
@@ -123,3 +126,7 @@ class TaskPlanner(LeafSystem):
 
     def _calc_id(self, context, output: BasicVector):
         output.SetAtIndex(0, self._plan(context).plan_id)
+
+    def _calc_complete(self, context, output: BasicVector):
+        done = context.get_time() >= self._plan(context).trajectory.end_time()
+        output.SetAtIndex(0, 1.0 if done else 0.0)
