@@ -22,6 +22,16 @@ def WriteRunPlots(result, out_dir) -> list[pathlib.Path]:
     title = f"{s.name} (safety {'on' if s.safety.enabled else 'off'})"
     paths = []
 
+    def finish(ax, what, ylabel=None, legend=True):
+        """Common labels of a time plot."""
+        if ylabel:
+            ax.set_ylabel(ylabel)
+        ax.set_xlabel("time [s]")
+        ax.set_title(f"{title}: {what}")
+        if legend:
+            ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+
     def save(fig, name):
         fig.tight_layout()
         fig.savefig(out / name, dpi=110)
@@ -46,11 +56,7 @@ def WriteRunPlots(result, out_dir) -> list[pathlib.Path]:
         ax.plot(t, log["true_distances"][:, k], label=f"{h.name} (ground truth)")
     ax.axhline(0.0, color="r", lw=1, label="contact")
     ax.axhline(s.safety.d_min, color="0.5", ls=":", label="D_min")
-    ax.set_ylabel("min distance [m]")
-    ax.set_xlabel("time [s]")
-    ax.set_title(f"{title}: minimum distance per obstacle")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+    finish(ax, "minimum distance per obstacle", "min distance [m]")
     save(fig, "distance.png")
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
@@ -60,18 +66,12 @@ def WriteRunPlots(result, out_dir) -> list[pathlib.Path]:
     ax.axhline(s.safety.threshold, color="r", ls=":", label="DI_t")
     ax.set_yscale("symlog", linthresh=0.1)
     ax.set_ylim(bottom=0.0)
-    ax.set_ylabel("danger index")
-    ax.set_xlabel("time [s]")
-    ax.set_title(f"{title}: danger index")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+    finish(ax, "danger index", "danger index")
     save(fig, "danger_index.png")
 
     fig, ax = plt.subplots(figsize=(8, 2.5))
     ax.step(t, log["mode"][:, 0], where="post")
     ax.set_yticks([m.value for m in Mode], [m.name.lower() for m in Mode])
-    ax.set_xlabel("time [s]")
-    ax.set_title(f"{title}: safety mode")
-    ax.grid(alpha=0.3)
+    finish(ax, "safety mode", legend=False)
     save(fig, "mode.png")
     return paths
