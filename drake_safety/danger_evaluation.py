@@ -217,12 +217,12 @@ class DangerEvaluation:
         # same with J_C, which needs no per-tick change of frame.
         J = np.zeros((len(cps), 3, self.nv))
         p_BC = self.spheres.p_BS[cps.robot_sphere]
-        for k in np.unique(cps.link):
-            rows = np.flatnonzero(cps.link == k)
+        for k in set(cps.link.tolist()):  # a few links: rows are grouped by link
+            rows = cps.link == k
             Jk = self.plant.CalcJacobianTranslationalVelocity(
                 self._context, JacobianWrtVariable.kV, self.frames[k], p_BC[rows].T,
                 self.world, self.world)
-            J[rows] = Jk.reshape(len(rows), 3, self.nv)
+            J[rows] = Jk.reshape(-1, 3, self.nv)
         v_robot = J @ v
         with np.errstate(over="ignore", invalid="ignore"):
             vel = approach_velocity(v_robot, cps.v_obstacle, cps.u)

@@ -16,6 +16,7 @@ and the approach velocity v = (v_r - v_h) . u is positive when they close (eq 3'
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -105,7 +106,12 @@ class SphereSet:
 
     @property
     def unique_obstacles(self) -> np.ndarray:
-        return np.unique(self.obstacle_ids)
+        return self.obstacle_groups[0]
+
+    @functools.cached_property
+    def obstacle_groups(self) -> tuple[np.ndarray, np.ndarray]:
+        """(unique obstacle ids, index of each sphere's id in them); computed once per set."""
+        return np.unique(self.obstacle_ids, return_inverse=True)
 
 
 def pairwise_distances(p_A, r_A, p_B, r_B) -> np.ndarray:
@@ -172,11 +178,13 @@ def find_critical_points(
 
     # Group every pair by (link, obstacle) and keep the smallest d in each group: one sort of
     # the flat pairs by (group, d), then the first pair of each group.
-    obs, obs_idx = np.unique(obstacles.obstacle_ids, return_inverse=True)
+    obs, obs_idx = obstacles.obstacle_groups
     group = (link_of_sphere[:, None] * len(obs) + obs_idx[None, :]).ravel()
     order = np.lexsort((d.ravel(), group))
     sorted_group = group[order]
-    first = np.flatnonzero(np.r_[True, sorted_group[1:] != sorted_group[:-1]])
+    new_group = np.ones(sorted_group.shape, bool)
+    new_group[1:] = sorted_group[1:] != sorted_group[:-1]
+    first = np.flatnonzero(new_group)
     best = order[first]
     i_r, i_h = np.divmod(best, n_h)
 
