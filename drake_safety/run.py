@@ -40,7 +40,8 @@ SUMMARY_KEYS = {
     "safety_enabled": "whether the safety system was on (--no-safety turns it off)",
     "duration_s": "simulated time [s]",
     "min_distance_m": "ground-truth minimum distance, robot spheres vs true obstacle spheres [m]",
-    "min_distance_per_obstacle_m": "the same, per obstacle name [m]",
+    "obstacle_names": "the obstacles (humans) of the scenario, in order",
+    "min_distance_per_obstacle_m": "min_distance_m per obstacle, in obstacle_names order [m]",
     "collision": "min_distance_m <= 0 at any time",
     "max_danger_index": "largest DI at the measured state over the run",
     "final_danger_index": "DI at the measured state at the end",
@@ -141,8 +142,9 @@ def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: 
         "safety_enabled": bool(scenario.safety.enabled),
         "duration_s": float(duration),
         "min_distance_m": _finite_or_none(min_dist),
-        "min_distance_per_obstacle_m": {
-            h.name: float(dist[:, k].min()) for k, h in enumerate(scenario.humans)},
+        "obstacle_names": [h.name for h in scenario.humans],
+        "min_distance_per_obstacle_m": [float(dist[:, k].min())
+                                        for k in range(len(scenario.humans))],
         "collision": bool(has_humans and min_dist <= 0.0),
         "max_danger_index": float(log["max_di_measured"].max()),
         "final_danger_index": final_di,

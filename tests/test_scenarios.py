@@ -43,7 +43,7 @@ def test_clear_with_safety_clears_both_obstacles(runs):
     assert s["cleared"], s["final_danger_index"]  # ends with every DI below DI_t
     assert s["evasive_onsets"] >= 1
     # The arm stays further from the lower, approaching obstacle (paper, Fig. 5).
-    d = s["min_distance_per_obstacle_m"]
+    d = dict(zip(s["obstacle_names"], s["min_distance_per_obstacle_m"], strict=True))
     assert d["lower"] > d["upper"]
     # The goal stays out of reach: bounded re-attempts, then hold at the safest place.
     assert s["goal_unreachable"] and not s["goal_reached"]
