@@ -68,10 +68,18 @@ def AddArm(plant: MultibodyPlant, scenario: Scenario) -> RobotSpheres:
 
 def _CheckPidStability(plant, scenario: Scenario, where: str) -> None:
     """An explicit PD on a discrete plant goes unstable when kd dt / M_jj >~ 1 (DRAKE_NOTES);
-    refuse such gains, checked at the initial configuration."""
+    refuse such gains. M_jj is taken as its smallest over the initial configuration, the task
+    waypoints and a spread of configurations within the joint limits (a folded arm has the
+    smallest M_jj)."""
     context = plant.CreateDefaultContext()
-    plant.SetPositions(context, np.asarray(scenario.robot.initial_q, float))
-    m_jj = np.diag(plant.CalcMassMatrix(context))
+    q_lower, q_upper, _, _ = JointLimits(plant)
+    samples = [scenario.robot.initial_q, *scenario.task.waypoints]
+    samples += [q_lower + f * (q_upper - q_lower) for f in np.linspace(0.0, 1.0, 7)]
+    samples += [np.r_[0.0, q_upper[1:]], np.r_[0.0, q_lower[1:]]]
+    m_jj = np.full(plant.num_velocities(), np.inf)
+    for q in samples:
+        plant.SetPositions(context, np.asarray(q, float))
+        m_jj = np.minimum(m_jj, np.diag(plant.CalcMassMatrix(context)))
     ratio = np.asarray(scenario.controller.kd, float) * scenario.simulation.time_step / m_jj
     for j, r in enumerate(ratio):
         if r >= 0.5:

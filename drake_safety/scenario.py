@@ -26,7 +26,7 @@ class _Loader(yaml.SafeLoader):
 
 _Loader.add_implicit_resolver(
     "tag:yaml.org,2002:float",
-    re.compile(r"^[-+]?(?:[0-9][0-9_]*)?(?:\.[0-9_]*)?(?:[eE][-+]?[0-9]+)$"),
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*(?:\.[0-9_]*)?|\.[0-9][0-9_]*)[eE][-+]?[0-9]+$"),
     list("-+0123456789."),
 )
 
@@ -267,7 +267,7 @@ def _apply_override(data: dict, assignment: str, where: str):
     key, text = assignment.split("=", 1)
     try:
         value = _yaml_load(text)
-    except yaml.YAMLError as e:
+    except (yaml.YAMLError, ValueError) as e:
         raise ScenarioError(f"{where}: override '{assignment}': bad value: {e}") from None
     node = data
     parts = key.strip().split(".")
@@ -308,7 +308,7 @@ def LoadScenario(filename=None, data: str | None = None, overrides=()) -> Scenar
         where, text = "<data>", data
     try:
         raw = _yaml_load(text)
-    except yaml.YAMLError as e:
+    except (yaml.YAMLError, ValueError) as e:
         raise ScenarioError(f"{where}: malformed YAML: {e}") from None
     raw = {} if raw is None else raw
     if not isinstance(raw, dict):
@@ -322,8 +322,8 @@ def LoadScenario(filename=None, data: str | None = None, overrides=()) -> Scenar
                 raise
             raise ScenarioError(f"{where}: override '{assignment}': {e}") from None
     _check_keys(raw, Scenario, "", where)
-    if filename is not None and "name" not in raw:
-        raw["name"] = pathlib.Path(where).stem
+    if filename is not None and "name" not in raw:  # the file's stem, made a safe name
+        raw["name"] = re.sub(r"[^A-Za-z0-9_.-]", "_", pathlib.Path(where).stem).strip(".")
     try:
         scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(raw))
     except (RuntimeError, TypeError, ValueError) as e:

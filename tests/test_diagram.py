@@ -30,6 +30,8 @@ def test_named_subsystems_and_exported_ports():
 
 @pytest.mark.parametrize("override, field", [
     ("controller.kd=[40, 25, 400]", "controller.kd[2]"),
+    # fine stretched out (the initial configuration) but unstable once the arm folds
+    ("controller.kd=[350, 25, 10]", "controller.kd[0]"),
     ("task.waypoints=[[0, 0, 0], [0, 3.0, 0]]", "task.waypoints[1][1]"),
     ("robot.model_url=package://drake_safety/nope.sdf", "robot.model_url"),
     ("robot.model_url=/nonexistent/arm.sdf", "robot.model_url"),

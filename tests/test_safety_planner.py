@@ -629,3 +629,58 @@ def test_disabled_passes_the_plan_through_danger(arm, reference):
     status = rig.status
     assert status[ONSETS] == 0 and status[FAULTS] == 0
     assert status[MAX_DI] == pytest.approx(report.max_di)  # still reported
+
+
+def _lingering(rig, reference):
+    """An obstacle within D_max of the arm's tip but calm (DI < DI_t at rest)."""
+    x = rig.commanded
+    tip = reference.robot_sphere_centres(x[:3])[-1]
+    obstacles = _obstacles([tip + [0.0, 0.0, 0.065 + 0.05 + 0.12]], stamp=rig.next_tick_time)
+    report = reference.evaluate(x[:3], np.zeros(3), obstacles)
+    assert report.min_distance < PARAMS.d_max and report.max_di < PARAMS.threshold
+    return obstacles, report
+
+
+def test_faults_while_holding_give_no_free_replan(arm, reference):
+    """Sensor glitches must not bring back the livelock that max_replans prevents."""
+    measured = np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0])
+    rig = Rig(arm, measured=measured, max_replans=0, stale_timeout=0.005)
+    _evade_once(rig)
+    for _ in range(HOLD_TICKS + 2):  # fresh perception every tick
+        obstacles, report = _lingering(rig, reference)
+        rig.set(obstacles=obstacles, measured_report=report)
+        rig.tick()
+    assert rig.mode == Mode.HOLDING and rig.replan_request == 0
+    for _ in range(3):
+        obstacles, report = _lingering(rig, reference)
+        stale = SphereSet(obstacles.p_WC, obstacles.radii, obstacles.v_WC,
+                          obstacles.obstacle_ids, rig.next_tick_time - 0.01)
+        rig.set(obstacles=stale)
+        rig.tick(2)
+        assert rig.mode == Mode.FAULT
+        for _ in range(3 * HOLD_TICKS):
+            obstacles, report = _lingering(rig, reference)
+            rig.set(obstacles=obstacles, measured_report=report)
+            rig.tick()
+        assert rig.mode == Mode.HOLDING
+    assert rig.replan_request == 0 and rig.status[FAULTS] == 3
+
+
+def test_holding_needs_a_clear_scene_for_the_whole_hold_time(arm, reference):
+    measured = np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0])
+    rig = Rig(arm, measured=measured, max_replans=0)
+    _evade_once(rig)
+    obstacles, report = _lingering(rig, reference)
+    rig.set(obstacles=obstacles, measured_report=report)
+    rig.tick(5 * HOLD_TICKS)
+    assert rig.mode == Mode.HOLDING and rig.replan_request == 0
+    rig.set(obstacles=FAR, measured_report=DangerReport.empty(3))
+    rig.tick(1)  # one clear tick is not a cleared scene
+    rig.set(obstacles=obstacles, measured_report=report)
+    rig.tick(1)
+    assert rig.replan_request == 0
+    rig.set(obstacles=FAR, measured_report=DangerReport.empty(3))
+    rig.tick(HOLD_TICKS - 2)
+    assert rig.replan_request == 0
+    rig.tick(3)
+    assert rig.replan_request == 1

@@ -86,6 +86,29 @@ def test_exponent_floats_are_numbers():
     assert s.safety.hold_time_s == 0.25
 
 
+@pytest.mark.parametrize("text, expected", [
+    ("1e3", 1000.0), ("1E3", 1000.0), ("1.e3", 1000.0), (".5e1", 5.0), ("+.5e-3", 5e-4),
+    ("6.02e23", 6.02e23)])
+def test_exponent_forms(text, expected):
+    assert LoadScenario(data=f"simulation: {{duration_s: {text}}}").simulation.duration_s \
+        == expected
+
+
+def test_negative_exponent_float():
+    assert LoadScenario(data="safety: {v_min: -1e-3}").safety.v_min == -1e-3
+
+
+@pytest.mark.parametrize("name", ["-e3", "e5", "1e", "run.e3"])
+def test_strings_that_look_like_exponents_stay_strings(name):
+    assert LoadScenario(data=f"humans: [{{name: {name}}}]").humans[0].name == name
+
+
+def test_name_from_a_file_stem_is_made_safe(tmp_path):
+    path = tmp_path / "my scenario.yaml"
+    path.write_text("simulation: {duration_s: 1.0}\n")
+    assert LoadScenario(path).name == "my_scenario"
+
+
 def test_a_finer_plant_step_is_allowed():
     assert LoadScenario(data="simulation: {time_step: 0.0005}").simulation.time_step == 5e-4
 

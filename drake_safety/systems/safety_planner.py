@@ -67,6 +67,7 @@ class Mode(enum.IntEnum):
 _SCALARS = (
     "mode", "hold_timer", "replan_requests", "evasive_onsets", "faults", "goal_unreachable",
     "max_di", "fault_active", "awaiting_plan", "attempts", "stuck_timer", "after_fault",
+    "clear_timer",
 )
 _S = {name: k for k, name in enumerate(_SCALARS)}
 
@@ -256,6 +257,9 @@ class SafetyPlanner(LeafSystem):
         if reasons:
             if mode != Mode.FAULT:
                 s[_S["faults"]] += 1
+                # The replan after this fault is free only if the fault interrupted a plan
+                # (or a pending request); a fault during an evasion keeps counting attempts.
+                s[_S["after_fault"]] = float(mode == Mode.NOMINAL or s[_S["awaiting_plan"]] > 0)
                 if mode == Mode.NOMINAL and np.isfinite(x_m).all():
                     q_c, v_c = np.split(self._clamp_state(x_m), 2)
             mode = Mode.FAULT
@@ -267,7 +271,6 @@ class SafetyPlanner(LeafSystem):
             s[_S["fault_active"]] = 0.0
             if mode == Mode.FAULT:
                 mode = Mode.HOLDING if s[_S["goal_unreachable"]] else Mode.EVASIVE
-                s[_S["after_fault"]] = 1.0
             if mode == Mode.NOMINAL and max(planned_report.max_di,
                                             measured_report.max_di) > self._threshold:
                 mode = Mode.EVASIVE
@@ -293,6 +296,7 @@ class SafetyPlanner(LeafSystem):
         if counts:
             s[_S["attempts"]] += 1
         s[_S["hold_timer"]] = s[_S["stuck_timer"]] = s[_S["after_fault"]] = 0.0
+        s[_S["clear_timer"]] = 0.0
 
     def _recovery(self, s, mode, report, measured_report, v_c, v_m, plan_id) -> Mode:
         """Hold-then-replan logic of EVASIVE and HOLDING (updates the scalars s in place)."""
@@ -328,8 +332,11 @@ class SafetyPlanner(LeafSystem):
                 s[_S["hold_timer"]] = 0.0
                 return Mode.HOLDING
             return mode
-        # HOLDING with the attempts used up: only a cleared scene (a new situation) resets them.
-        if held and self._nothing_within_d_max(report, measured_report):
+        # HOLDING with the attempts used up: only a scene clear of obstacles (nothing within
+        # D_max) for the hold time, a new situation, resets them.
+        clear = calm and self._nothing_within_d_max(report, measured_report)
+        s[_S["clear_timer"]] = s[_S["clear_timer"]] + dt if clear else 0.0
+        if s[_S["clear_timer"]] >= self._hold_time - 1e-12:
             s[_S["attempts"]] = 0.0
             self._request_replan(s, counts=False)
         return mode
