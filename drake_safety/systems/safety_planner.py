@@ -23,8 +23,9 @@ Every control tick (DESIGN.md, "The algorithm as this project reads the paper"):
   perception older than ``stale_timeout_s`` => a controlled stop (eq 10 damping on every joint
   at the commanded state) and a fault recorded. When valid, fresh data returns the mode goes
   to EVASIVE (HOLDING if the goal was already unreachable), from where the normal recovery
-  (rest, hold, replan) resumes the task. A replan that only recovers from a fault does not
-  count against ``max_replans``.
+  (rest, hold, replan) resumes the task. A replan that only recovers from a fault that
+  interrupted a plan does not count against ``max_replans``; a fault during an evasion or
+  while holding gives no free replan (glitches must not bring the livelock back).
 
 The attempt count is reset when the task planner reports its plan complete in NOMINAL.
 
