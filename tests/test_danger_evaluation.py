@@ -97,6 +97,14 @@ def _row(report, link, obstacle):
     return int(rows[0])
 
 
+def _pairs(report, ref, obstacles):
+    """For every (link, obstacle): the report's row k and the reference's closest pair."""
+    for link in range(3):
+        for obstacle in (0, 1):
+            d, i_r, i_h = ref.closest(Q, obstacles, link, obstacle)
+            yield _row(report, link, obstacle), d, i_r, i_h
+
+
 def test_one_row_per_link_and_obstacle(evaluation):
     report = evaluation.evaluate(Q, V, OBSTACLES, time=1.25)
     assert report.valid and report.problems == ()
@@ -111,19 +119,16 @@ def test_one_row_per_link_and_obstacle(evaluation):
 def test_distance_and_points_match_brute_force(evaluation, ref):
     report = evaluation.evaluate(Q, V, OBSTACLES)
     c = ref.centres(Q)
-    for link in range(3):
-        for obstacle in (0, 1):
-            k = _row(report, link, obstacle)
-            d, i_r, i_h = ref.closest(Q, OBSTACLES, link, obstacle)
-            assert report.distance[k] == pytest.approx(d, abs=1e-12)
-            u = OBSTACLES.p_WC[i_h] - c[i_r]
-            u /= np.linalg.norm(u)
-            np.testing.assert_allclose(report.u[k], u, atol=1e-12)
-            np.testing.assert_allclose(report.p_robot[k], c[i_r] + ref.spheres.radii[i_r] * u,
-                                       atol=1e-12)
-            np.testing.assert_allclose(report.p_obstacle[k],
-                                       OBSTACLES.p_WC[i_h] - OBSTACLES.radii[i_h] * u,
-                                       atol=1e-12)
+    for k, d, i_r, i_h in _pairs(report, ref, OBSTACLES):
+        assert report.distance[k] == pytest.approx(d, abs=1e-12)
+        u = OBSTACLES.p_WC[i_h] - c[i_r]
+        u /= np.linalg.norm(u)
+        np.testing.assert_allclose(report.u[k], u, atol=1e-12)
+        np.testing.assert_allclose(report.p_robot[k], c[i_r] + ref.spheres.radii[i_r] * u,
+                                   atol=1e-12)
+        np.testing.assert_allclose(report.p_obstacle[k],
+                                   OBSTACLES.p_WC[i_h] - OBSTACLES.radii[i_h] * u,
+                                   atol=1e-12)
     assert report.min_distance == pytest.approx(report.distance.min())
 
 
@@ -131,14 +136,11 @@ def test_approach_velocity_is_minus_the_distance_rate(evaluation, ref):
     """v = -d/dt d of the same sphere pair, with the obstacle static (central difference)."""
     report = evaluation.evaluate(Q, V, OBSTACLES)
     h = 1e-6
-    for link in range(3):
-        for obstacle in (0, 1):
-            k = _row(report, link, obstacle)
-            _, i_r, i_h = ref.closest(Q, OBSTACLES, link, obstacle)
-            c_h, r_h = OBSTACLES.p_WC[i_h], OBSTACLES.radii[i_h]
-            rate = (ref.pair_distance(Q + V * h, i_r, c_h, r_h)
-                    - ref.pair_distance(Q - V * h, i_r, c_h, r_h)) / (2 * h)
-            assert report.approach_velocity[k] == pytest.approx(-rate, abs=1e-8)
+    for k, _, i_r, i_h in _pairs(report, ref, OBSTACLES):
+        c_h, r_h = OBSTACLES.p_WC[i_h], OBSTACLES.radii[i_h]
+        rate = (ref.pair_distance(Q + V * h, i_r, c_h, r_h)
+                - ref.pair_distance(Q - V * h, i_r, c_h, r_h)) / (2 * h)
+        assert report.approach_velocity[k] == pytest.approx(-rate, abs=1e-8)
     # the sign convention: raising the arm towards the person above closes on it (v > 0)
     assert report.approach_velocity[_row(report, 2, 0)] > 0.05
 
@@ -149,18 +151,15 @@ def test_approach_velocity_includes_the_obstacle_velocity(evaluation, ref):
     static = evaluation.evaluate(Q, V, OBSTACLES)
     report = evaluation.evaluate(Q, V, moving)
     h = 1e-6
-    for link in range(3):
-        for obstacle in (0, 1):
-            k = _row(report, link, obstacle)
-            _, i_r, i_h = ref.closest(Q, moving, link, obstacle)
-            r_h = moving.radii[i_h]
-            d_plus = ref.pair_distance(Q + V * h, i_r, moving.p_WC[i_h] + v_h[i_h] * h, r_h)
-            d_minus = ref.pair_distance(Q - V * h, i_r, moving.p_WC[i_h] - v_h[i_h] * h, r_h)
-            expected = -(d_plus - d_minus) / (2 * h)
-            assert report.approach_velocity[k] == pytest.approx(expected, abs=1e-8)
-            # v = (v_r - v_h) . u: an obstacle moving along +u (away) lowers v by v_h . u
-            assert report.approach_velocity[k] == pytest.approx(
-                static.approach_velocity[k] - v_h[i_h] @ report.u[k], abs=1e-12)
+    for k, _, i_r, i_h in _pairs(report, ref, moving):
+        r_h = moving.radii[i_h]
+        d_plus = ref.pair_distance(Q + V * h, i_r, moving.p_WC[i_h] + v_h[i_h] * h, r_h)
+        d_minus = ref.pair_distance(Q - V * h, i_r, moving.p_WC[i_h] - v_h[i_h] * h, r_h)
+        expected = -(d_plus - d_minus) / (2 * h)
+        assert report.approach_velocity[k] == pytest.approx(expected, abs=1e-8)
+        # v = (v_r - v_h) . u: an obstacle moving along +u (away) lowers v by v_h . u
+        assert report.approach_velocity[k] == pytest.approx(
+            static.approach_velocity[k] - v_h[i_h] @ report.u[k], abs=1e-12)
 
 
 def test_obstacle_closing_on_resting_arm_gives_positive_velocity(evaluation):
@@ -174,19 +173,17 @@ def test_obstacle_closing_on_resting_arm_gives_positive_velocity(evaluation):
 def test_distance_gradient_is_the_finite_difference(evaluation, ref):
     report = evaluation.evaluate(Q, V, OBSTACLES)
     h = 1e-6
-    for link in range(3):
-        for obstacle in (0, 1):
-            k = _row(report, link, obstacle)
-            _, i_r, i_h = ref.closest(Q, OBSTACLES, link, obstacle)
-            c_h, r_h = OBSTACLES.p_WC[i_h], OBSTACLES.radii[i_h]
-            for j in range(3):
-                e = np.zeros(3)
-                e[j] = h
-                fd = (ref.pair_distance(Q + e, i_r, c_h, r_h)
-                      - ref.pair_distance(Q - e, i_r, c_h, r_h)) / (2 * h)
-                assert report.distance_gradient[k, j] == pytest.approx(fd, abs=1e-8)
-            # a joint distal to the link does not move it
-            assert np.all(report.distance_gradient[k, link + 1:] == pytest.approx(0, abs=1e-12))
+    for k, _, i_r, i_h in _pairs(report, ref, OBSTACLES):
+        c_h, r_h = OBSTACLES.p_WC[i_h], OBSTACLES.radii[i_h]
+        for j in range(3):
+            e = np.zeros(3)
+            e[j] = h
+            fd = (ref.pair_distance(Q + e, i_r, c_h, r_h)
+                  - ref.pair_distance(Q - e, i_r, c_h, r_h)) / (2 * h)
+            assert report.distance_gradient[k, j] == pytest.approx(fd, abs=1e-8)
+        # a joint distal to the link does not move it
+        assert np.all(report.distance_gradient[k, report.link[k] + 1:]
+                      == pytest.approx(0, abs=1e-12))
 
 
 def test_effective_mass_from_jacobian_and_mass_matrix(arm, ref):
