@@ -12,9 +12,9 @@ import time
 
 import numpy as np
 
-from drake_safety.danger import TABLE1, danger_index
-from drake_safety.robot_spheres import LoadRobotSpheres
-from drake_safety.spheres import SphereSet, find_critical_points
+from drake_safety.bodies.robot_spheres import LoadRobotSpheres
+from drake_safety.core.danger import TABLE1, danger_index
+from drake_safety.core.spheres import SphereSet, find_critical_points
 
 
 def _best_time(fn, repeats: int) -> float:

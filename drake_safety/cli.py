@@ -8,8 +8,8 @@ import sys
 
 
 def _cmd_paper(args) -> int:
-    from drake_safety.danger import PRESETS
-    from drake_safety.paper_1d import write_paper_figures
+    from drake_safety.core.danger import PRESETS
+    from drake_safety.paper.paper_1d import write_paper_figures
 
     s = write_paper_figures(args.out, params=PRESETS[args.params], km=args.km)
     print(f"wrote fig2_li_vs_di.png, fig3_phase_portrait.png, fig4_time_trajectory.png, "

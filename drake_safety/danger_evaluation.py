@@ -23,10 +23,10 @@ import dataclasses
 import numpy as np
 from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
 
-from drake_safety.danger import DangerParams, distance_factor, inertia_factor, velocity_factor
-from drake_safety.inertia import effective_masses
-from drake_safety.robot_spheres import RobotSpheres
-from drake_safety.spheres import SphereSet, approach_velocity, find_critical_points
+from drake_safety.bodies.robot_spheres import RobotSpheres
+from drake_safety.core.danger import DangerParams, distance_factor, inertia_factor, velocity_factor
+from drake_safety.core.inertia import effective_masses
+from drake_safety.core.spheres import SphereSet, approach_velocity, find_critical_points
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

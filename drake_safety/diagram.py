@@ -28,9 +28,10 @@ from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
+from drake_safety.bodies.robot_spheres import LoadRobotSpheres, RobotSpheres
+from drake_safety.core.virtual_force import VirtualForceParams
 from drake_safety.danger_evaluation import DangerEvaluation
 from drake_safety.resources import AddDrakeSafetyPackage
-from drake_safety.robot_spheres import LoadRobotSpheres, RobotSpheres
 from drake_safety.scenario import Scenario, ScenarioError, ValidateScenario
 from drake_safety.systems.clearance_monitor import ClearanceMonitor
 from drake_safety.systems.danger_evaluator import DangerEvaluator
@@ -41,7 +42,6 @@ from drake_safety.systems.safety_planner import SafetyPlanner
 from drake_safety.systems.safety_visualizer import SafetyVisualizer
 from drake_safety.systems.sphere_perception import SpherePerception
 from drake_safety.systems.task_planner import TaskPlanner
-from drake_safety.virtual_force import VirtualForceParams
 
 
 def AddArm(plant: MultibodyPlant, scenario: Scenario) -> RobotSpheres:

@@ -17,7 +17,7 @@ from dataclasses import field
 import yaml
 from pydrake.common.yaml import yaml_load_typed
 
-from drake_safety.danger import DangerParams
+from drake_safety.core.danger import DangerParams
 
 
 class _Loader(yaml.SafeLoader):

@@ -6,8 +6,8 @@ import pytest
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 
+from drake_safety.bodies.robot_spheres import LoadRobotSpheres
 from drake_safety.resources import AddDrakeSafetyPackage
-from drake_safety.robot_spheres import LoadRobotSpheres
 
 
 @pytest.fixture(scope="session")

@@ -11,11 +11,11 @@ from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource
 
-from drake_safety.danger import TABLE1
+from drake_safety.bodies.robot_spheres import LoadRobotSpheres
+from drake_safety.core.danger import TABLE1
+from drake_safety.core.spheres import SphereSet
 from drake_safety.danger_evaluation import DangerEvaluation
 from drake_safety.resources import AddDrakeSafetyPackage
-from drake_safety.robot_spheres import LoadRobotSpheres
-from drake_safety.spheres import SphereSet
 from drake_safety.systems.clearance_monitor import FAR_AWAY_M, ClearanceMonitor
 from drake_safety.systems.danger_evaluator import DangerEvaluator
 from drake_safety.systems.effort_limiter import EffortLimiter

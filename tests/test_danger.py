@@ -1,4 +1,4 @@
-"""Tests of drake_safety.danger: eqs (1)-(6) of Kulić & Croft and DangerParams validation."""
+"""Tests of drake_safety.core.danger: eqs (1)-(6) of Kulić & Croft and DangerParams validation."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from drake_safety.danger import (
+from drake_safety.core.danger import (
     DEFAULT_CONTACT_FLOOR_M,
     PRESETS,
     TABLE1,

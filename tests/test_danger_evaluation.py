@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 from pydrake.multibody.tree import JacobianWrtVariable
 
-from drake_safety.danger import TABLE1
+from drake_safety.core.danger import TABLE1
+from drake_safety.core.spheres import SphereSet
 from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
-from drake_safety.spheres import SphereSet
 
 CAP = 4.5  # the arm's moving mass, what the diagram uses as the cap
 

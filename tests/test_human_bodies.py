@@ -12,10 +12,10 @@ from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
-from drake_safety.motion import KeyframeMotion
-from drake_safety.obstacle_spheres import body_spheres, capsule_spheres
+from drake_safety.bodies.motion import KeyframeMotion
+from drake_safety.bodies.obstacle_spheres import body_spheres, capsule_spheres
+from drake_safety.core.spheres import SphereSet
 from drake_safety.scenario import HumanBodyConfig
-from drake_safety.spheres import SphereSet
 from drake_safety.systems.human_bodies import HUMAN_RENDER_LABEL_BASE, HumanBodies
 
 TIMES = [0.5, 1.5, 2.0]

@@ -1,4 +1,4 @@
-"""Tests of drake_safety.inertia: effective (reflected) mass m_u = 1 / (u^T J M^-1 J^T u)."""
+"""Tests of drake_safety.core.inertia: effective (reflected) mass m_u = 1 / (u^T J M^-1 J^T u)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from drake_safety.inertia import DEFAULT_EFFECTIVE_MASS_CAP_KG, effective_mass, effective_masses
+from drake_safety.core.inertia import (
+    DEFAULT_EFFECTIVE_MASS_CAP_KG,
+    effective_mass,
+    effective_masses,
+)
 
 # --------------------------------------------------------------------------- single rod
 

@@ -11,13 +11,13 @@ from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.multibody.tree import SpatialInertia
 from pydrake.systems.framework import DiagramBuilder
 
+from drake_safety.bodies.robot_spheres import LoadRobotSpheres, RobotSpheres
 from drake_safety.resources import (
     AddDrakeSafetyPackage,
     diagrams_dir,
     models_dir,
     resolve_scenario_path,
 )
-from drake_safety.robot_spheres import LoadRobotSpheres, RobotSpheres
 
 SDF_URL = "package://drake_safety/planar_3dof.sdf"
 SPHERES_URL = "package://drake_safety/planar_3dof.spheres.yaml"

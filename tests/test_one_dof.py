@@ -1,4 +1,4 @@
-"""Tests of drake_safety.one_dof: the paper's 1-D point robot, eqs (7)-(9), section II.B/D."""
+"""Tests of drake_safety.paper.one_dof: the paper's 1-D point robot, eqs (7)-(9), section II.B/D."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import warnings
 import numpy as np
 import pytest
 
-from drake_safety.danger import TABLE1, TABLE2, danger_index, distance_factor, velocity_factor
-from drake_safety.one_dof import (
+from drake_safety.core.danger import TABLE1, TABLE2, danger_index, distance_factor, velocity_factor
+from drake_safety.paper.one_dof import (
     DEFAULT_KM,
     LinearImpedance1D,
     PointRobot1D,

@@ -15,7 +15,7 @@ from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 import drake_safety
 from drake_safety.resources import AddDrakeSafetyPackage, available_scenarios, models_dir
-from drake_safety.robot_spheres import LoadRobotSpheres
+from drake_safety.bodies.robot_spheres import LoadRobotSpheres
 from drake_safety.scenario import LoadScenario
 target = pathlib.Path(sys.argv[1]).resolve()
 assert target in pathlib.Path(drake_safety.__file__).resolve().parents, drake_safety.__file__

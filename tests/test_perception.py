@@ -9,8 +9,8 @@ from pydrake.geometry import SceneGraph
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder, LeafSystem
 
+from drake_safety.core.spheres import SphereSet
 from drake_safety.scenario import HumanBodyConfig, PerceptionConfig
-from drake_safety.spheres import SphereSet
 from drake_safety.systems.human_bodies import HumanBodies
 from drake_safety.systems.sphere_perception import NO_SAMPLE_STAMP, SpherePerception
 
@@ -270,7 +270,7 @@ def test_invalid_config(field, value):
 
 def test_velocity_filter_reduces_noise_and_tracks_constant_velocity():
     """A low-pass on the differenced velocities: less noise, same mean for a steady motion."""
-    from drake_safety.spheres import SphereSet
+    from drake_safety.core.spheres import SphereSet
 
     def run(tau):
         cfg = PerceptionConfig(noise_std_m=0.005, velocity_filter_s=tau, seed=3)

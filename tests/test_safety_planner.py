@@ -18,11 +18,11 @@ import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from drake_safety.danger import DangerParams
+from drake_safety.core.danger import DangerParams
+from drake_safety.core.spheres import SphereSet
+from drake_safety.core.virtual_force import VirtualForceParams
 from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
-from drake_safety.spheres import SphereSet
 from drake_safety.systems.safety_planner import Mode, SafetyPlanner
-from drake_safety.virtual_force import VirtualForceParams
 
 DT = 1e-3
 CAP = 4.5

@@ -17,11 +17,11 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
 
-from drake_safety.danger import TABLE1
+from drake_safety.bodies.robot_spheres import LoadRobotSpheres
+from drake_safety.core.danger import TABLE1
+from drake_safety.core.spheres import SphereSet
 from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
 from drake_safety.resources import AddDrakeSafetyPackage
-from drake_safety.robot_spheres import LoadRobotSpheres
-from drake_safety.spheres import SphereSet
 from drake_safety.systems.safety_planner import Mode
 from drake_safety.systems.safety_visualizer import SafetyVisualizer, di_colour_index
 

@@ -10,8 +10,8 @@ import json
 import numpy as np
 import pytest
 
+from drake_safety.bodies.robot_spheres import LoadRobotSpheres
 from drake_safety.danger_evaluation import DangerEvaluation
-from drake_safety.robot_spheres import LoadRobotSpheres
 from drake_safety.run import SUMMARY_KEYS, SimulateScenario, WriteRunOutputs
 from drake_safety.scenario import LoadScenario
 from drake_safety.systems.safety_planner import Mode

@@ -1,4 +1,4 @@
-"""Tests of drake_safety.spheres: SphereSet, distances and the critical-point search."""
+"""Tests of drake_safety.core.spheres: SphereSet, distances and the critical-point search."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from drake_safety.spheres import (
+from drake_safety.core.spheres import (
     CriticalPoints,
     SphereSet,
     approach_velocity,

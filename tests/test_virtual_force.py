@@ -1,4 +1,4 @@
-"""drake_safety.virtual_force: eqs (7), (8), (10) per joint, qddot = F / M_jj, the integrator.
+"""drake_safety.core.virtual_force: eqs (7), (8), (10) per joint, qddot = F / M_jj, the integrator.
 
 Every expected number here is worked out by hand from the paper's section II.C and DESIGN.md
 ("The algorithm as this project reads the paper").
@@ -11,7 +11,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from drake_safety.virtual_force import (
+from drake_safety.core.virtual_force import (
     VirtualForceParams,
     integrate_commanded_state,
     joint_accelerations,

@@ -10,8 +10,8 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from drake_safety.core.spheres import SphereSet, pairwise_distances
 from drake_safety.danger_evaluation import DangerEvaluation
-from drake_safety.spheres import SphereSet, pairwise_distances
 
 #: Reported for an obstacle with no spheres at the current time [m].
 FAR_AWAY_M = 1e3

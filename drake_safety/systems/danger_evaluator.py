@@ -9,8 +9,8 @@ from __future__ import annotations
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from drake_safety.core.spheres import SphereSet
 from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
-from drake_safety.spheres import SphereSet
 
 
 class DangerEvaluator(LeafSystem):

@@ -31,10 +31,10 @@ from pydrake.geometry import (
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-from drake_safety.motion import KeyframeMotion
-from drake_safety.obstacle_spheres import body_spheres
+from drake_safety.bodies.motion import KeyframeMotion
+from drake_safety.bodies.obstacle_spheres import body_spheres
+from drake_safety.core.spheres import SphereSet
 from drake_safety.scenario import HumanBodyConfig
-from drake_safety.spheres import SphereSet
 
 #: Render label of body i is ``RenderLabel(HUMAN_RENDER_LABEL_BASE + i)``: far above the labels
 #: MultibodyPlant assigns (its body indices), below ``RenderLabel.kMaxUnreserved``.

@@ -47,14 +47,14 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
-from drake_safety.spheres import SphereSet
-from drake_safety.virtual_force import (
+from drake_safety.core.spheres import SphereSet
+from drake_safety.core.virtual_force import (
     VirtualForceParams,
     integrate_commanded_state,
     joint_accelerations,
     joint_virtual_forces,
 )
+from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
 
 
 class Mode(enum.IntEnum):

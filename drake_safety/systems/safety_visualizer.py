@@ -50,9 +50,9 @@ from pydrake.geometry import Cylinder, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import EventStatus, LeafSystem
 
+from drake_safety.bodies.robot_spheres import RobotSpheres
+from drake_safety.core.spheres import SphereSet
 from drake_safety.danger_evaluation import DangerReport, SphereBodies
-from drake_safety.robot_spheres import RobotSpheres
-from drake_safety.spheres import SphereSet
 from drake_safety.systems.safety_planner import Mode
 
 #: Names of the three critical-point colours, indexed by :func:`di_colour_index`.

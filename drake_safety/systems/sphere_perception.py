@@ -47,8 +47,8 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 
+from drake_safety.core.spheres import SphereSet
 from drake_safety.scenario import PerceptionConfig
-from drake_safety.spheres import SphereSet
 
 #: Stamp of the output before any sample is old enough to be delivered [s].
 NO_SAMPLE_STAMP = -1e9

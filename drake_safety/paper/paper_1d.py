@@ -12,8 +12,8 @@ import pathlib
 
 import numpy as np
 
-from drake_safety.danger import TABLE1, DangerParams, danger_index
-from drake_safety.one_dof import (
+from drake_safety.core.danger import TABLE1, DangerParams, danger_index
+from drake_safety.paper.one_dof import (
     DEFAULT_KM,
     LinearImpedance1D,
     PointRobot1D,

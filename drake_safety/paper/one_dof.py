@@ -32,7 +32,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from drake_safety.danger import TABLE1, DangerParams, danger_index
+from drake_safety.core.danger import TABLE1, DangerParams, danger_index
 
 #: Default virtual-force gain Km [N] for the 1-D examples (not in the paper): with m = 1 kg and
 #: Table 1 it gives a damping ratio of about 1.08 at the two-obstacle equilibrium (overdamped).

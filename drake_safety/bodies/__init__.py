@@ -1,0 +1,1 @@
+"""Robot sphere sets, obstacle spheres and keyframe motions (and, later, people)."""
