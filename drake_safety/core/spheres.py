@@ -46,6 +46,9 @@ class SphereSet:
         v_WC: (N, 3) centre velocities [m/s].
         obstacle_ids: (N,) integer id of the obstacle (person or object) each sphere belongs to.
         stamp: time [s] the measurement refers to (for staleness checks).
+        regions: (N,) body-region code of each sphere (``bodies/body_regions.py``: an index
+            into ``BODY_REGIONS``, -1 for a sphere that is no part of a person). Optional
+            (keyword): None gives -1 for every sphere.
         validate: when True (the default) NaN/inf values, negative radii or a non-finite
             stamp raise ValueError. A perception driver that must pass a raw measurement on
             may build it with validate=False; consumers then call ``problems()`` (the safety
@@ -58,6 +61,7 @@ class SphereSet:
     obstacle_ids: np.ndarray
     stamp: float = 0.0
     validate: dataclasses.InitVar[bool] = True
+    regions: np.ndarray | None = None
 
     def problems(self) -> list[str]:
         """What makes this set unusable (empty list: it is valid). Computed once."""
@@ -85,13 +89,17 @@ class SphereSet:
                     and (raw_ids.astype(float) == np.round(raw_ids.astype(float))).all()):
                 raise ValueError("SphereSet.obstacle_ids must be integers")
         ids = _frozen_array("obstacle_ids", self.obstacle_ids, (), dtype=np.int64)
-        for name, a in (("radii", r), ("v_WC", v), ("obstacle_ids", ids)):
+        regions = (np.full(n, -1, np.int64) if self.regions is None
+                   else np.array(self.regions, dtype=np.int64, copy=True).reshape(-1))
+        regions.setflags(write=False)
+        for name, a in (("radii", r), ("v_WC", v), ("obstacle_ids", ids), ("regions", regions)):
             if a.shape[0] != n:
                 raise ValueError(f"SphereSet.{name} has {a.shape[0]} rows; p_WC has {n}")
         object.__setattr__(self, "p_WC", p)
         object.__setattr__(self, "radii", r)
         object.__setattr__(self, "v_WC", v)
         object.__setattr__(self, "obstacle_ids", ids)
+        object.__setattr__(self, "regions", regions)
         object.__setattr__(self, "stamp", float(self.stamp))
         object.__setattr__(self, "_problems", self._find_problems())
         if validate and self._problems:

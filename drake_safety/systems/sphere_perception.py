@@ -184,7 +184,7 @@ class SpherePerception(LeafSystem):
         # validate=False: a corrupt measurement (NaN, inf) is passed on, not raised inside a
         # Drake event; the safety planner sees it through SphereSet.problems() and stops.
         return SphereSet(p_WC, truth.radii + cfg.radius_inflation_m, v_WC,
-                         truth.obstacle_ids, stamp=t, validate=False)
+                         truth.obstacle_ids, stamp=t, validate=False, regions=truth.regions)
 
     def _delivered_index(self, samples: tuple[SphereSet, ...], now: float) -> int:
         """Index of the newest sample old enough to be delivered at ``now``, or -1."""
