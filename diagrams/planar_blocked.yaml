@@ -20,3 +20,9 @@ humans:
     times: [0.0, 4.0]
 simulation:
   duration_s: 8.0
+controller:  # the planar arm's gains (kd dt / M_jj well below 0.5 on every joint)
+  kp: [400.0, 250.0, 100.0]
+  ki: [0.0, 0.0, 0.0]
+  kd: [40.0, 25.0, 10.0]
+visualization:
+  show_grid: false  # the arm and the obstacles reach below z = 0

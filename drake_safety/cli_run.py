@@ -37,8 +37,10 @@ def _cmd_run(args) -> int:
         result.meshcat = None
     WriteRunOutputs(result, out)
     print(json.dumps(result.summary, indent=2))
-    print(f"wrote {out}/summary.json, log.npz, joints.png, distance.png, danger_index.png, "
-          f"mode.png" + ("" if args.no_playback else f"; open {out}/playback.html in a browser"))
+    from drake_safety.plots import PLOT_FILES
+
+    print(f"wrote {out}/summary.json, log.npz, {', '.join(PLOT_FILES)}"
+          + ("" if args.no_playback else f"; open {out}/playback.html in a browser"))
     if args.meshcat and sys.stdin.isatty():
         input("Meshcat stays up until you press Enter... ")
     return 0

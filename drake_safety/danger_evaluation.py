@@ -10,10 +10,15 @@ For each critical point (spheres.py) at robot state x = [q; v]:
                      (taken at the sphere's centre: the same along u, see ``evaluate``)
     v                = (J_p v - v_h) . u                 approach velocity (eq 3's v)
     I_CP = m_u       = 1 / (u^T J_p M^-1 J_p^T u)        effective mass (inertia.py; eq 5)
-    DI               = f_D(d) f_V(v) f_I(m_u)            eq (6)
+    DI               = f_D(d) f_V(v) f_I(m_u) w_region   eq (6), times a region weight
     dd/dq            = -u^T J_p                          how each joint moves the point away
 
 The last row is what the planner uses to decide each joint's push direction (eqs 7, 8).
+
+``w_region`` is ``safety.region_weights`` of the obstacle sphere's ISO/TS 15066 body region
+(bodies/body_regions.py); 1 for every region unless the scenario says otherwise, which is the
+paper's DI. It is an extension beyond the paper: a head weighted 2 reaches DI_t at a larger
+distance than a hand.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import dataclasses
 import numpy as np
 from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
 
+from drake_safety.bodies.body_regions import region_weight_table
 from drake_safety.bodies.robot_spheres import RobotSpheres
 from drake_safety.core.danger import DangerParams, distance_factor, inertia_factor, velocity_factor
 from drake_safety.core.inertia import effective_masses
@@ -41,6 +47,8 @@ class DangerReport:
         time: context time of the evaluation [s].
         link: (M,) index into ``link_names``.
         obstacle: (M,) obstacle id.
+        region: (M,) body-region code of the obstacle sphere at the critical point
+            (bodies/body_regions.py; -1 for an obstacle that is not a person).
         p_robot, p_obstacle: (M, 3) the closest points on robot and obstacle spheres [m, W].
         u: (M, 3) unit vectors robot -> obstacle.
         distance: (M,) d [m].
@@ -69,6 +77,11 @@ class DangerReport:
     distance_gradient: np.ndarray
     link_names: tuple[str, ...] = ()
     problems: tuple[str, ...] = ()
+    region: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.region is None:
+            object.__setattr__(self, "region", np.full(self.di.shape[0], -1, np.int64))
 
     @property
     def valid(self) -> bool:
@@ -144,10 +157,13 @@ class DangerEvaluation:
         effective_mass_cap: cap on I_CP [kg] (inertia.py); None = ``MovingMass(plant)``.
         model_instance: the arm's model instance (default: looked up by the spheres' model name,
             else bodies are found by name alone).
+        region_weights: ``safety.region_weights`` (region name -> factor on DI); None or {}
+            = 1 everywhere (the paper).
     """
 
     def __init__(self, plant, robot_spheres: RobotSpheres, params: DangerParams,
-                 effective_mass_cap: float | None = None, model_instance=None):
+                 effective_mass_cap: float | None = None, model_instance=None,
+                 region_weights: dict[str, float] | None = None):
         self.plant = plant
         self.params = params
         self.spheres = robot_spheres
@@ -165,6 +181,8 @@ class DangerEvaluation:
         self._sphere_rows = [np.flatnonzero(robot_spheres.link_of_sphere == k)
                              for k in range(len(self.bodies))]
         self._p_WS = np.zeros((robot_spheres.num_spheres, 3))
+        self._region_weight = region_weight_table(region_weights)
+        self._weighted = bool((self._region_weight != 1.0).any())
 
     def set_state(self, q, v) -> None:
         self.plant.SetPositions(self._context, q)
@@ -235,11 +253,15 @@ class DangerEvaluation:
         f_d = np.asarray(distance_factor(cps.distance, p), float).reshape(-1)
         f_v = np.asarray(velocity_factor(vel, p), float).reshape(-1)
         f_i = np.asarray(inertia_factor(m_u, p), float).reshape(-1)
+        region = obstacles.regions[cps.obstacle_sphere]
+        di = f_d * f_v * f_i
+        if self._weighted:
+            di = di * self._region_weight[region]
         report = DangerReport(
             time=float(time), link=cps.link, obstacle=cps.obstacle, p_robot=cps.p_robot,
             p_obstacle=cps.p_obstacle, u=cps.u, distance=cps.distance,
             approach_velocity=vel, effective_mass=m_u, f_d=f_d, f_v=f_v, f_i=f_i,
-            di=f_d * f_v * f_i, distance_gradient=-np.einsum("ki,kij->kj", cps.u, J),
-            link_names=self.link_names,
+            di=di, distance_gradient=-np.einsum("ki,kij->kj", cps.u, J),
+            link_names=self.link_names, region=region,
         )
         return (report, M) if with_mass_matrix else report

@@ -4,6 +4,11 @@ A station-like builder (after RussTedrake/manipulation's MakeHardwareStation): e
 named subsystem and the signals a script or notebook needs are exported ports, so the diagram
 can be built, inspected, partly swapped and simulated.
 
+The simulated world ("plant": the arm plus the scenario's model directives) and the
+controllers' own model of the arm (``controller_plant``, world.py) are separate plants: gravity
+compensation, the PID sizing check, the danger evaluations and the safety planner use the
+controller plant; only the simulation and the ground-truth clearance use the world.
+
     HumanBodies --poses--> SceneGraph --> MeshcatVisualizer
          | true spheres --> SpherePerception --perceived--+--> DangerEvaluator "planned_danger"
          |                                                +--> DangerEvaluator "measured_danger"
@@ -13,7 +18,9 @@ can be built, inspected, partly swapped and simulated.
     PID + GravityCompensation --> EffortLimiter --> plant actuation
 
 Exported output ports: measured_state, commanded_state, planned_state, mode, virtual_forces,
-status, replan_request, plan_id, max_di_measured, max_di_planned, min_perceived_distance,
+status, replan_request, plan_id, max_di_measured, max_di_planned, obstacle_di (per obstacle, at
+the measured state), obstacle_region (body region of each obstacle's worst point),
+min_perceived_distance,
 true_distances, human_positions, effort, perceived_spheres, true_spheres, measured_report,
 commanded_report, query_object.
 """
@@ -22,7 +29,6 @@ from __future__ import annotations
 
 import numpy as np
 from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
-from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import Diagram, DiagramBuilder
@@ -31,8 +37,7 @@ from pydrake.systems.primitives import ConstantVectorSource
 from drake_safety.bodies.robot_spheres import LoadRobotSpheres, RobotSpheres
 from drake_safety.core.virtual_force import VirtualForceParams
 from drake_safety.danger_evaluation import DangerEvaluation
-from drake_safety.resources import AddDrakeSafetyPackage
-from drake_safety.scenario import Scenario, ScenarioError, ValidateScenario
+from drake_safety.scenario import Scenario, ScenarioError, ScenarioSource, ValidateScenario
 from drake_safety.systems.clearance_monitor import ClearanceMonitor
 from drake_safety.systems.danger_evaluator import DangerEvaluator
 from drake_safety.systems.effort_limiter import EffortLimiter
@@ -42,49 +47,75 @@ from drake_safety.systems.safety_planner import SafetyPlanner
 from drake_safety.systems.safety_visualizer import SafetyVisualizer
 from drake_safety.systems.sphere_perception import SpherePerception
 from drake_safety.systems.task_planner import TaskPlanner
+from drake_safety.world import AddWorld, CheckOnlyArmMoves, MakeControllerPlant, WorldError
 
 
-def AddArm(plant: MultibodyPlant, scenario: Scenario) -> RobotSpheres:
-    """Parses the scenario's arm into ``plant`` (not finalized); returns its sphere sets.
-
-    ``robot.model_url`` may be a ``package://`` URL or a file path.
-    """
-    parser = Parser(plant)
-    AddDrakeSafetyPackage(parser)
-    url = scenario.robot.model_url
-    try:
-        if "://" in url:
-            parser.AddModels(url=url)
-        else:
-            parser.AddModels(url)
-    except RuntimeError as e:  # Drake's parser: missing file, unknown package, bad SDFormat
-        raise ScenarioError(f"scenario '{scenario.name}': robot.model_url {url!r} cannot be "
-                            f"loaded: {e}") from None
+def LoadArmSpheres(scenario: Scenario, where: str) -> RobotSpheres:
+    """The sphere sets of ``robot.spheres_url``; ScenarioError naming ``where`` if unusable."""
     try:
         return LoadRobotSpheres(scenario.robot.spheres_url)
     except (OSError, ValueError) as e:
-        raise ScenarioError(f"scenario '{scenario.name}': robot.spheres_url: {e}") from None
+        raise ScenarioError(f"{where}: robot.spheres_url: {e}") from None
 
 
-def _CheckPidStability(plant, scenario: Scenario, where: str) -> None:
-    """An explicit PD on a discrete plant goes unstable when kd dt / M_jj >~ 1 (DRAKE_NOTES);
-    refuse such gains. M_jj is taken as its smallest over the initial configuration, the task
-    waypoints and a spread of configurations within the joint limits (a folded arm has the
-    smallest M_jj)."""
+def _MassMatrixDiagonalRange(plant, scenario: Scenario):
+    """(min, max) of each M_jj over the initial configuration, the task waypoints and a spread
+    of configurations within the joint limits (a folded arm has the smallest M_jj)."""
     context = plant.CreateDefaultContext()
     q_lower, q_upper, _, _ = JointLimits(plant)
     samples = [scenario.robot.initial_q, *scenario.task.waypoints]
     samples += [q_lower + f * (q_upper - q_lower) for f in np.linspace(0.0, 1.0, 7)]
     samples += [np.r_[0.0, q_upper[1:]], np.r_[0.0, q_lower[1:]]]
-    m_jj = np.full(plant.num_velocities(), np.inf)
+    samples += [np.zeros(plant.num_positions())]
+    lo = np.full(plant.num_velocities(), np.inf)
+    hi = np.zeros(plant.num_velocities())
     for q in samples:
-        plant.SetPositions(context, np.asarray(q, float))
-        m_jj = np.minimum(m_jj, np.diag(plant.CalcMassMatrix(context)))
-    ratio = np.asarray(scenario.controller.kd, float) * scenario.simulation.time_step / m_jj
+        plant.SetPositions(context, np.clip(np.asarray(q, float), q_lower, q_upper))
+        diag = np.diag(plant.CalcMassMatrix(context))
+        lo, hi = np.minimum(lo, diag), np.maximum(hi, diag)
+    return lo, hi
+
+
+#: Auto-sized kd stays below this fraction of the discrete stability bound kd dt / M_jj < 0.5.
+AUTO_KD_STABILITY_FRACTION = 0.4
+
+
+def AutoPidGains(plant, scenario: Scenario):
+    """PID gains for the controller plant where the scenario leaves them empty ([]).
+
+    Per joint j, with M_jj's range over the configurations of :func:`_MassMatrixDiagonalRange`
+    and the bandwidth ω = ``controller.auto_bandwidth_rad_s``: a critically damped joint of
+    the largest inertia, ``kp = M_max ω²``, ``kd = 2 M_max ω``, then kd capped at
+    ``0.4 · 0.5 · M_min / dt`` (inside the explicit-PID bound of ``_CheckPidStability``) with kp
+    lowered to keep the damping ratio (``kp = kd² / (4 M_max)``); ki = 0. Gravity is
+    compensated separately, so no integral action is needed to hold a pose.
+
+    Returns:
+        (kp, ki, kd) arrays, the scenario's own numbers wherever it gives them.
+    """
+    c = scenario.controller
+    lo, hi = _MassMatrixDiagonalRange(plant, scenario)
+    w = c.auto_bandwidth_rad_s
+    dt = scenario.simulation.time_step
+    kd = np.minimum(2.0 * hi * w, AUTO_KD_STABILITY_FRACTION * 0.5 * lo / dt)
+    kp = np.minimum(hi * w * w, kd * kd / (4.0 * hi))
+    n = plant.num_velocities()
+    def pick(given, auto):
+        return (np.asarray(given, float) if len(given) else auto)
+    return pick(c.kp, kp), pick(c.ki, np.zeros(n)), pick(c.kd, kd)
+
+
+def _CheckPidStability(plant, scenario: Scenario, kd, where: str) -> None:
+    """An explicit PD on a discrete plant goes unstable when kd dt / M_jj >~ 1 (DRAKE_NOTES);
+    refuse such gains. M_jj is taken as its smallest over the initial configuration, the task
+    waypoints and a spread of configurations within the joint limits (a folded arm has the
+    smallest M_jj)."""
+    m_jj, _ = _MassMatrixDiagonalRange(plant, scenario)
+    ratio = np.asarray(kd, float) * scenario.simulation.time_step / m_jj
     for j, r in enumerate(ratio):
         if r >= 0.5:
             raise ScenarioError(
-                f"{where}: controller.kd[{j}] = {scenario.controller.kd[j]} gives "
+                f"{where}: controller.kd[{j}] = {kd[j]:g} gives "
                 f"kd*dt/M_jj = {r:.2f} >= 0.5 on joint {j + 1} (M_jj = {m_jj[j]:.4f} kg m^2): "
                 "the discrete PID would go unstable; lower kd or the time step")
 
@@ -110,17 +141,25 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
         ScenarioError: the scenario does not fit the model (joint count, limits).
     """
     builder = DiagramBuilder()
+    where = ScenarioSource(scenario)
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, scenario.simulation.time_step)
-    spheres = AddArm(plant, scenario)
-    plant.Finalize()
-    n = plant.num_velocities()
-    where = f"scenario '{scenario.name}'"
-    if plant.num_positions() != n or plant.num_actuators() != n:
+    try:
+        arm = AddWorld(plant, scenario.robot.model_url, scenario.directives,
+                       scenario.robot.model_name)
+        plant.Finalize()
+        CheckOnlyArmMoves(plant, arm)
+        controller_plant = MakeControllerPlant(
+            plant, arm, scenario.robot.controller_model_url or scenario.robot.model_url)
+    except WorldError as e:
+        raise ScenarioError(f"{where}: {e}") from None
+    spheres = LoadArmSpheres(scenario, where)
+    n = controller_plant.num_velocities()
+    if controller_plant.num_positions() != n or controller_plant.num_actuators() != n:
         raise ScenarioError(f"{where}: the arm must have one actuated 1-DoF joint per velocity")
     ValidateScenario(scenario, where, num_joints=n)
-    plant.SetDefaultPositions(np.asarray(scenario.robot.initial_q, float))
+    plant.SetDefaultPositions(arm, np.asarray(scenario.robot.initial_q, float))
 
-    q_lower, q_upper, v_limit, effort = JointLimits(plant)
+    q_lower, q_upper, v_limit, effort = JointLimits(controller_plant)
     configurations = [("robot.initial_q", scenario.robot.initial_q)] + [
         (f"task.waypoints[{i}]", w) for i, w in enumerate(scenario.task.waypoints)]
     for field, q_field in configurations:
@@ -128,14 +167,20 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
             if not q_lower[k] <= q <= q_upper[k]:
                 raise ScenarioError(f"{where}: {field}[{k}] = {q} is outside the joint limits "
                                     f"[{q_lower[k]:.3f}, {q_upper[k]:.3f}]")
-    _CheckPidStability(plant, scenario, where)
+    kp, ki, kd = AutoPidGains(controller_plant, scenario)
+    _CheckPidStability(controller_plant, scenario, kd, where)
 
     sf = scenario.safety
     params = sf.danger_params()
     dt = scenario.simulation.control_period
 
-    def evaluation():  # cap None = the arm's moving mass (danger_evaluation.MovingMass)
-        return DangerEvaluation(plant, spheres, params, sf.effective_mass_cap_kg)
+    def evaluation(model=controller_plant, instance=None):
+        # cap None = the arm's moving mass (danger_evaluation.MovingMass)
+        try:
+            return DangerEvaluation(model, spheres, params, sf.effective_mass_cap_kg,
+                                    model_instance=instance, region_weights=sf.region_weights)
+        except ValueError as e:  # the sphere file names bodies the model does not have
+            raise ScenarioError(f"{where}: robot.spheres_url: {e}") from None
 
     def add(system, name):
         system.set_name(name)
@@ -149,8 +194,8 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
 
     task = add(TaskPlanner(scenario.task.times, scenario.task.waypoints, control_period=dt,
                            replan_speed=scenario.task.replan_speed_rad_s), "task_planner")
-    planned = add(DangerEvaluator(evaluation()), "planned_danger")
-    measured = add(DangerEvaluator(evaluation()), "measured_danger")
+    planned = add(DangerEvaluator(evaluation(), humans.num_bodies), "planned_danger")
+    measured = add(DangerEvaluator(evaluation(), humans.num_bodies), "measured_danger")
     forces = VirtualForceParams(
         km=sf.km, damping=sf.damping, extra_damping=sf.extra_damping,
         activation=sf.threshold if sf.activation is None else sf.activation,
@@ -162,14 +207,16 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
         blocked_time=sf.blocked_time_s,
         stale_timeout=scenario.perception.stale_timeout_s, enabled=sf.enabled),
         "safety_planner")
-    clearance = add(ClearanceMonitor(evaluation(), len(scenario.humans)), "clearance_monitor")
+    # Ground truth: the world's own arm (not the controller's model of it).
+    clearance = add(ClearanceMonitor(evaluation(plant, arm), humans.num_bodies),
+                    "clearance_monitor")
 
     c = scenario.controller
-    pid = add(PidController(np.asarray(c.kp), np.asarray(c.ki), np.asarray(c.kd)), "pid")
-    gravity = add(GravityCompensation(plant), "gravity_compensation")
+    pid = add(PidController(kp, ki, kd), "pid")
+    gravity = add(GravityCompensation(controller_plant), "gravity_compensation")
     limiter = add(EffortLimiter(effort), "effort_limiter")
 
-    state = plant.get_state_output_port()
+    state = plant.get_state_output_port(arm)
     perceived = perception.perceived_spheres_output
     builder.Connect(task.planned_next_state_output, planned.state_input)
     builder.Connect(perceived, planned.obstacles_input)
@@ -195,16 +242,18 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
     else:
         zero = add(ConstantVectorSource(np.zeros(n)), "no_feedforward")
         builder.Connect(zero.get_output_port(), limiter.feedforward_input)
-    builder.Connect(limiter.effort_output, plant.get_actuation_input_port())
+    builder.Connect(limiter.effort_output, plant.get_actuation_input_port(arm))
 
     if meshcat is not None:
         MeshcatVisualizer.AddToBuilder(
             builder, scene_graph, meshcat,
             MeshcatVisualizerParams(publish_period=scenario.visualization.publish_period,
                                     role=Role.kIllustration, prefix="visualizer"))
+        if not scenario.visualization.show_grid:
+            meshcat.SetProperty("/Grid", "visible", False)
         vis = add(SafetyVisualizer(
-            meshcat, plant, spheres, num_perceived_spheres=humans.num_spheres,
-            num_critical_slots=len(spheres.body_names) * max(len(scenario.humans), 1),
+            meshcat, controller_plant, spheres, num_perceived_spheres=humans.num_spheres,
+            num_critical_slots=len(spheres.body_names) * max(humans.num_bodies, 1),
             threshold=sf.threshold, publish_period=scenario.visualization.publish_period),
             "safety_visualizer")
         builder.Connect(perceived, vis.GetInputPort("perceived_spheres"))
@@ -223,6 +272,8 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
         "plan_id": task.plan_id_output,
         "max_di_measured": measured.max_danger_index_output,
         "max_di_planned": planned.max_danger_index_output,
+        "obstacle_di": measured.obstacle_danger_output,
+        "obstacle_region": measured.obstacle_region_output,
         "min_perceived_distance": measured.min_distance_output,
         "true_distances": clearance.distances_output,
         "human_positions": humans.positions_output,
@@ -238,3 +289,9 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
     diagram = builder.Build()
     diagram.set_name(f"safety_diagram[{scenario.name}]")
     return diagram
+
+
+def ControllerPlant(diagram: Diagram) -> MultibodyPlant:
+    """The controllers' own plant of the arm inside a ``MakeSafetyDiagram`` diagram."""
+    return diagram.GetSubsystemByName("gravity_compensation").plant
+

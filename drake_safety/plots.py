@@ -1,4 +1,4 @@
-"""Plots of a scenario run (PNG): joints, distances, danger index, mode."""
+"""Plots of a scenario run (PNG): joints, distances, danger index, tool position, mode."""
 
 from __future__ import annotations
 
@@ -6,7 +6,11 @@ import pathlib
 
 import numpy as np
 
+from drake_safety.bodies.body_regions import region_name
 from drake_safety.systems.safety_planner import Mode
+
+#: The PNG files WriteRunPlots writes.
+PLOT_FILES = ("joints.png", "distance.png", "danger_index.png", "tool.png", "mode.png")
 
 
 def WriteRunPlots(result, out_dir) -> list[pathlib.Path]:
@@ -52,8 +56,9 @@ def WriteRunPlots(result, out_dir) -> list[pathlib.Path]:
     save(fig, "joints.png")
 
     fig, ax = plt.subplots(figsize=(8, 3.5))
-    for k, h in enumerate(s.humans):
-        ax.plot(t, log["true_distances"][:, k], label=f"{h.name} (ground truth)")
+    names = result.summary["obstacle_names"]
+    for k, name in enumerate(names):
+        ax.plot(t, log["true_distances"][:, k], label=f"{name} (ground truth)")
     ax.axhline(0.0, color="r", lw=1, label="contact")
     ax.axhline(s.safety.d_min, color="0.5", ls=":", label="D_min")
     finish(ax, "minimum distance per obstacle", "min distance [m]")
@@ -63,11 +68,25 @@ def WriteRunPlots(result, out_dir) -> list[pathlib.Path]:
     ax.plot(t, log["max_di_measured"][:, 0], label="max DI (measured state)")
     ax.plot(t, log["max_di_planned"][:, 0], "--", alpha=0.7,
             label="max DI (planned next state; discarded while evasive)")
+    for k, name in enumerate(names):  # which part of whom: the region at each one's peak
+        di = log["obstacle_di"][:, k]
+        peak = int(np.argmax(di))
+        if di[peak] > 0:
+            region = region_name(int(round(log["obstacle_region"][peak, k])))
+            where = "" if region == "none" else f", peak at the {region.replace('_', ' ')}"
+            ax.plot(t, di, lw=0.8, alpha=0.8, label=f"{name}{where}")
     ax.axhline(s.safety.threshold, color="r", ls=":", label="DI_t")
     ax.set_yscale("symlog", linthresh=0.1)
     ax.set_ylim(bottom=0.0)
     finish(ax, "danger index", "danger index")
     save(fig, "danger_index.png")
+
+    fig, ax = plt.subplots(figsize=(8, 3.0))
+    for j, axis in enumerate("xyz"):
+        ax.plot(t, log["ee_position"][:, j], label=f"tool {axis}")
+    finish(ax, f"tool position ({s.robot.tool_frame or 'last link'}, world frame)",
+           "position [m]")
+    save(fig, "tool.png")
 
     fig, ax = plt.subplots(figsize=(8, 2.5))
     ax.step(t, log["mode"][:, 0], where="post")

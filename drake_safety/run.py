@@ -30,9 +30,12 @@ from drake_safety.systems.safety_planner import Mode
 #: The vector ports that are logged (every control tick) and saved in log.npz.
 LOGGED_PORTS = (
     "measured_state", "commanded_state", "planned_state", "mode", "virtual_forces", "status",
-    "max_di_measured", "max_di_planned", "min_perceived_distance", "true_distances",
-    "human_positions", "effort", "plan_id",
+    "max_di_measured", "max_di_planned", "obstacle_di", "obstacle_region",
+    "min_perceived_distance", "true_distances", "human_positions", "effort", "plan_id",
 )
+
+#: Signals computed from the logs after the run (not logged by a 1 kHz system).
+DERIVED_SIGNALS = ("ee_position",)
 
 #: summary.json keys and their meaning (also in the README).
 SUMMARY_KEYS = {
@@ -40,8 +43,13 @@ SUMMARY_KEYS = {
     "safety_enabled": "whether the safety system was on (--no-safety turns it off)",
     "duration_s": "simulated time [s]",
     "min_distance_m": "ground-truth minimum distance, robot spheres vs true obstacle spheres [m]",
-    "obstacle_names": "the obstacles (humans) of the scenario, in order",
+    "obstacle_names": "the obstacles of the scenario, in order: its humans, then its people",
     "min_distance_per_obstacle_m": "min_distance_m per obstacle, in obstacle_names order [m]",
+    "closest_person": "the obstacle (person or object) at min_distance_m (null with none)",
+    "closest_body_region": "the ISO/TS 15066 body region at min_distance_m ('none' for an "
+                           "object; null with no obstacle)",
+    "max_danger_obstacle": "the obstacle of max_danger_index (null with no critical point)",
+    "max_danger_body_region": "the body region of max_danger_index's critical point",
     "collision": "min_distance_m <= 0 at any time",
     "max_danger_index": "largest DI at the measured state over the run",
     "final_danger_index": "DI at the measured state at the end",
@@ -113,38 +121,106 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
         log["t"] = data.sample_times().copy()
         log[name] = data.data().T.copy()
     plant = station.GetSubsystemByName("plant")
-    summary = Summarize(scenario, log, plant, wall, T)
+    log["ee_position"] = ToolPositions(station, scenario, log["measured_state"])
+    summary = Summarize(scenario, log, plant, wall, T, station)
     return RunResult(scenario, summary, log, diagram, meshcat)
+
+
+def ToolFrame(plant, scenario: Scenario, spheres_body_names):
+    """The frame logged as ``ee_position``: ``robot.tool_frame`` if the world's arm has it, else
+    the body frame of the last body carrying spheres (the arm's outermost link)."""
+    from drake_safety.world import ArmModelName
+
+    name = ArmModelName(scenario.robot.model_url, scenario.robot.model_name)
+    arm = plant.GetModelInstanceByName(name) if plant.HasModelInstanceNamed(name) else None
+    frame = scenario.robot.tool_frame
+    if frame and arm is not None and plant.HasFrameNamed(frame, arm):
+        return plant.GetFrameByName(frame, arm)
+    if frame and arm is None and plant.HasFrameNamed(frame):
+        return plant.GetFrameByName(frame)
+    return plant.GetBodyByName(spheres_body_names[-1]).body_frame()
+
+
+def ToolPositions(station, scenario: Scenario, measured_state) -> np.ndarray:
+    """(T, 3) world position of the tool frame's origin at every logged state (after the run,
+    from the world plant's kinematics: ground truth, not the controller's model)."""
+    plant = station.GetSubsystemByName("plant")
+    spheres = station.GetSubsystemByName("clearance_monitor").evaluation.spheres
+    frame = ToolFrame(plant, scenario, spheres.body_names)
+    context = plant.CreateDefaultContext()
+    nq = plant.num_positions()
+    out = np.zeros((len(measured_state), 3))
+    for k, x in enumerate(measured_state):
+        if not np.isfinite(x[:nq]).all():
+            out[k] = np.nan
+            continue
+        plant.SetPositions(context, x[:nq])
+        out[k] = frame.CalcPoseInWorld(context).translation()
+    return out
+
+
+def ClosestContact(station, log: dict):
+    """(obstacle name, region name) of the ground-truth minimum distance over the run, by
+    recomputing the sphere distances at the logged time of the minimum; (None, None) without
+    obstacles."""
+    from drake_safety.bodies.body_regions import region_name
+    from drake_safety.core.spheres import pairwise_distances
+
+    humans = station.GetSubsystemByName("human_bodies")
+    if humans.num_bodies == 0:
+        return None, None
+    k = int(np.argmin(log["true_distances"][:, : humans.num_bodies].min(axis=1)))
+    evaluation = station.GetSubsystemByName("clearance_monitor").evaluation
+    q = log["measured_state"][k, : evaluation.nq]
+    truth = humans.true_spheres_at(float(log["t"][k]))
+    if len(truth) == 0 or not np.isfinite(q).all():
+        return None, None
+    d = pairwise_distances(evaluation.robot_sphere_centres(q), evaluation.spheres.radii,
+                           truth.p_WC, truth.radii).min(axis=0)
+    i = int(np.argmin(d))
+    return humans.body_names[int(truth.obstacle_ids[i])], region_name(truth.regions[i])
 
 
 def _finite_or_none(x):
     return None if isinstance(x, float) and not math.isfinite(x) else x
 
 
-def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: float) -> dict:
+def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: float,
+              station) -> dict:
     """The summary.json dict (keys in SUMMARY_KEYS) from the logs."""
+    from drake_safety.bodies.body_regions import region_name
+
+    names = list(station.GetSubsystemByName("human_bodies").body_names)
     n = plant.num_positions()
     x = log["measured_state"]
     q, v = x[:, :n], x[:, n:]
     mode = log["mode"][:, 0].round().astype(int)
     status = log["status"]
     dt = scenario.simulation.control_period
-    dist = log["true_distances"][:, : max(len(scenario.humans), 1)]
-    has_humans = len(scenario.humans) > 0
+    dist = log["true_distances"][:, : max(len(names), 1)]
+    has_humans = len(names) > 0
     min_dist = float(dist.min()) if has_humans else math.inf
     goal = np.asarray(scenario.task.waypoints[-1], float)
     goal_error = float(np.abs(q[-1] - goal).max())
     final_speed = float(np.abs(v[-1]).max())
     lower, upper, _, effort_limit = JointLimits(plant)
     final_di = float(log["max_di_measured"][-1, 0])
+    closest = ClosestContact(station, log)
+    obstacle_di = log["obstacle_di"][:, : max(len(names), 1)]
+    k_worst, worst_obstacle = np.unravel_index(int(np.argmax(obstacle_di)), obstacle_di.shape)
+    worst_di = float(obstacle_di[k_worst, worst_obstacle]) if names else 0.0
+    worst_region = int(round(log["obstacle_region"][k_worst, worst_obstacle]))
     summary = {
         "scenario": scenario.name,
         "safety_enabled": bool(scenario.safety.enabled),
         "duration_s": float(duration),
         "min_distance_m": _finite_or_none(min_dist),
-        "obstacle_names": [h.name for h in scenario.humans],
-        "min_distance_per_obstacle_m": [float(dist[:, k].min())
-                                        for k in range(len(scenario.humans))],
+        "obstacle_names": names,
+        "min_distance_per_obstacle_m": [float(dist[:, k].min()) for k in range(len(names))],
+        "closest_person": closest[0],
+        "closest_body_region": closest[1],
+        "max_danger_obstacle": names[worst_obstacle] if worst_di > 0 else None,
+        "max_danger_body_region": (region_name(worst_region) if worst_di > 0 else None),
         "collision": bool(has_humans and min_dist <= 0.0),
         "max_danger_index": float(log["max_di_measured"].max()),
         "final_danger_index": final_di,

@@ -16,12 +16,47 @@ from dataclasses import field
 
 import yaml
 from pydrake.common.yaml import yaml_load_typed
+from pydrake.multibody.parsing import ModelDirective
 
+from drake_safety.bodies.body_regions import region_weight_table
 from drake_safety.core.danger import DangerParams
 
 
 class _Loader(yaml.SafeLoader):
-    """PyYAML's safe loader with YAML 1.2 floats: ``1e-3`` is a number, not a string."""
+    """PyYAML's safe loader with YAML 1.2 floats: ``1e-3`` is a number, not a string.
+
+    Tagged mappings (``!Rpy {deg: [...]}`` in model directives) are kept as :class:`_Tagged`
+    and written back with their tag, so ``yaml_load_typed`` sees them as Drake documents them.
+    """
+
+
+class _Tagged:
+    def __init__(self, tag, value):
+        self.tag, self.value = tag, value
+
+
+class _Dumper(yaml.SafeDumper):
+    pass
+
+
+def _construct_tagged(loader, tag_suffix, node):
+    if isinstance(node, yaml.MappingNode):
+        return _Tagged("!" + tag_suffix, loader.construct_mapping(node, deep=True))
+    if isinstance(node, yaml.SequenceNode):
+        return _Tagged("!" + tag_suffix, loader.construct_sequence(node, deep=True))
+    return _Tagged("!" + tag_suffix, loader.construct_scalar(node))
+
+
+def _represent_tagged(dumper, tagged):
+    if isinstance(tagged.value, dict):
+        return dumper.represent_mapping(tagged.tag, tagged.value)
+    if isinstance(tagged.value, list):
+        return dumper.represent_sequence(tagged.tag, tagged.value)
+    return dumper.represent_scalar(tagged.tag, str(tagged.value))
+
+
+_Loader.add_multi_constructor("!", _construct_tagged)
+_Dumper.add_representer(_Tagged, _represent_tagged)
 
 
 _Loader.add_implicit_resolver(
@@ -43,9 +78,21 @@ class ScenarioError(ValueError):
 class RobotConfig:
     """The arm: model, sphere sets, initial configuration."""
 
+    #: The arm (SDFormat or URDF; a ``package://`` URL or a file path). It is added to the
+    #: world before the ``directives``; a floating root body is welded at the world origin.
     model_url: str = "package://drake_safety/planar_3dof.sdf"
+    #: Its sphere sets (``drake-safety spheres MODEL --out FILE`` generates them).
     spheres_url: str = "package://drake_safety/planar_3dof.spheres.yaml"
     initial_q: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    #: The arm's model-instance name in the world, as ``directives`` refer to it
+    #: (``crs_a460::base``); "" = the stem of ``model_url``.
+    model_name: str = ""
+    #: The controller's own model of the arm (world.py): "" = ``model_url``. Another file with
+    #: the same joints (other masses, say) studies model mismatch.
+    controller_model_url: str = ""
+    #: A frame of the arm whose origin is logged as ``ee_position``; when the model has no such
+    #: frame, the origin of the last body carrying spheres is logged instead.
+    tool_frame: str = "tool"
 
 
 @dataclasses.dataclass
@@ -146,6 +193,10 @@ class SafetyConfig:
     max_replans: int = 3
     #: At rest this long with DI still above DI_t = blocked: hold, goal unreachable [s].
     blocked_time_s: float = 2.0
+    #: A factor on DI per ISO/TS 15066 body region (bodies/body_regions.py), e.g.
+    #: ``{skull_forehead: 2.0, hand: 0.8}``; regions not named weigh 1 (the paper's DI). An
+    #: extension beyond the paper (docs/algorithm.md). Weights must be > 0.
+    region_weights: dict[str, float] = field(default_factory=dict)
 
     def danger_params(self) -> DangerParams:
         return DangerParams(self.d_min, self.d_max, self.v_min, self.v_max, self.i_max,
@@ -154,11 +205,19 @@ class SafetyConfig:
 
 @dataclasses.dataclass
 class ControllerConfig:
-    """PID gains per joint (Drake's PidController), plus gravity compensation."""
+    """PID gains per joint (Drake's PidController), plus gravity compensation.
 
-    kp: list[float] = field(default_factory=lambda: [400.0, 250.0, 100.0])
-    ki: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-    kd: list[float] = field(default_factory=lambda: [40.0, 25.0, 10.0])
+    An empty list (the default) sizes that gain from the controller plant's mass matrix
+    (``diagram.AutoPidGains``: a critically damped joint at ``auto_bandwidth_rad_s``, kd capped
+    well inside the discrete stability bound, ki = 0), so an arm a user brings runs without
+    tuning; give one number per joint to set them.
+    """
+
+    kp: list[float] = field(default_factory=list)
+    ki: list[float] = field(default_factory=list)
+    kd: list[float] = field(default_factory=list)
+    #: Closed-loop bandwidth of the auto-sized gains [rad/s].
+    auto_bandwidth_rad_s: float = 25.0
     gravity_compensation: bool = True
 
 
@@ -177,6 +236,9 @@ class VisualizationConfig:
     publish_period: float = 1.0 / 30.0
     show_spheres: bool = True
     show_critical_points: bool = True
+    #: Meshcat's floor grid at z = 0. The planar worlds turn it off: their arm and obstacles
+    #: reach below z = 0 and would look buried in it.
+    show_grid: bool = True
 
 
 @dataclasses.dataclass
@@ -186,6 +248,9 @@ class Scenario:
     name: str = "scenario"
     description: str = ""
     robot: RobotConfig = field(default_factory=RobotConfig)
+    #: The rest of the world as Drake model directives (add_model, add_weld, add_frame), the
+    #: way manipulation's scenarios write them; processed after the arm is added (world.py).
+    directives: list[ModelDirective] = field(default_factory=list)
     task: TaskConfig = field(default_factory=TaskConfig)
     humans: list[HumanBodyConfig] = field(default_factory=list)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
@@ -303,14 +368,22 @@ def LoadScenario(filename=None, data: str | None = None, overrides=()) -> Scenar
 
         path = resolve_scenario_path(filename)
         where = str(path)
-        text = pathlib.Path(path).read_text()
+        try:
+            text = pathlib.Path(path).read_text(encoding="utf-8")
+        except UnicodeDecodeError as e:
+            raise ScenarioError(f"{where}: not a UTF-8 text file ({e.reason} at byte "
+                                f"{e.start})") from None
+        except OSError as e:
+            raise ScenarioError(f"{where}: cannot be read: {e.strerror}") from None
     else:
         where, text = "<data>", data
     try:
         raw = _yaml_load(text)
     except (yaml.YAMLError, ValueError) as e:
         raise ScenarioError(f"{where}: malformed YAML: {e}") from None
-    raw = {} if raw is None else raw
+    if raw is None:  # an empty file would silently run every default
+        raise ScenarioError(f"{where}: the scenario is empty; state at least its name "
+                            "(every other field has a default)")
     if not isinstance(raw, dict):
         raise ScenarioError(f"{where}: a scenario must be a mapping of sections, got "
                             f"{type(raw).__name__}")
@@ -325,11 +398,18 @@ def LoadScenario(filename=None, data: str | None = None, overrides=()) -> Scenar
     if filename is not None and "name" not in raw:  # the file's stem, made a safe name
         raw["name"] = re.sub(r"[^A-Za-z0-9_.-]", "_", pathlib.Path(where).stem).strip(".")
     try:
-        scenario = yaml_load_typed(schema=Scenario, data=yaml.safe_dump(raw))
+        scenario = yaml_load_typed(schema=Scenario, data=yaml.dump(raw, Dumper=_Dumper))
     except (RuntimeError, TypeError, ValueError) as e:
         raise ScenarioError(f"{where}: {e}") from None
     ValidateScenario(scenario, where)
+    scenario._source = where  # noqa: SLF001 - where errors found later point (ScenarioSource)
     return scenario
+
+
+def ScenarioSource(scenario: Scenario) -> str:
+    """Where a scenario came from, for error messages: its file (or "<data>") when it was
+    loaded by :func:`LoadScenario`, else ``scenario 'NAME'``."""
+    return getattr(scenario, "_source", None) or f"scenario '{scenario.name}'"
 
 
 # -------------------------------------------------------------------------------- validation
@@ -435,11 +515,18 @@ def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | N
              "trigger evasion but never push the arm")
     _require(sf.velocity_limit_scale <= 1.0, where, "safety.velocity_limit_scale", "must be <= 1")
     _require(sf.max_replans >= 0, where, "safety.max_replans", "must be >= 0")
+    try:
+        region_weight_table(sf.region_weights)
+    except ValueError as e:
+        raise ScenarioError(f"{where}: safety.region_weights: {e}") from None
     c = s.controller
     for name in ("kp", "ki", "kd"):
         g = getattr(c, name)
-        _require(len(g) == n and _finite(g) and all(x >= 0 for x in g), where,
-                 f"controller.{name}", f"must be {n} finite numbers >= 0")
+        _require(len(g) in (0, n) and _finite(g) and all(x >= 0 for x in g), where,
+                 f"controller.{name}",
+                 f"must be {n} finite numbers >= 0 (or [] to size it from the mass matrix)")
+    _require(_finite([c.auto_bandwidth_rad_s]) and c.auto_bandwidth_rad_s > 0, where,
+             "controller.auto_bandwidth_rad_s", "must be > 0")
     sim = s.simulation
     _require(_finite([sim.duration_s]) and sim.duration_s > 0, where, "simulation.duration_s",
              "must be > 0")

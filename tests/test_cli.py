@@ -54,7 +54,7 @@ def test_run_writes_every_output_with_playback(tmp_path, capsys):
     assert b"/drake/safety/" in commands
     with np.load(out / "log.npz", allow_pickle=False) as log:
         assert abs(log["t"][-1] - 0.6) < 2e-3
-    for png in ("joints.png", "distance.png", "danger_index.png", "mode.png"):
+    for png in ("joints.png", "distance.png", "danger_index.png", "tool.png", "mode.png"):
         assert (out / png).exists()
     assert "playback.html" in capsys.readouterr().out
 

@@ -326,3 +326,35 @@ def test_evaluation_keeps_no_state_between_calls(evaluation):
     b = evaluation.evaluate(Q, V, OBSTACLES)
     np.testing.assert_array_equal(a.di, b.di)
     np.testing.assert_array_equal(a.distance_gradient, b.distance_gradient)
+
+
+def test_region_weights_scale_di_of_that_region_only(arm):
+    """safety.region_weights: DI of a point on a weighted region is w times the paper's DI;
+    the report names the region of each critical point (the obstacle sphere's code)."""
+    from drake_safety.bodies.body_regions import region_code
+
+    plant, spheres = arm
+    hand, chest = region_code("hand"), region_code("chest")
+    # Two people (ids 0, 1) in front of the stretched arm, approaching it.
+    obstacles = SphereSet([[0.9, 0.0, 0.45], [0.5, 0.0, -0.45]], [0.1, 0.1],
+                          [[0.0, 0.0, -0.5], [0.0, 0.0, 0.5]], [0, 1], 0.0,
+                          regions=[hand, chest])
+    q, v = np.zeros(3), np.array([0.2, 0.0, 0.0])
+    plain = DangerEvaluation(plant, spheres, TABLE1, CAP).evaluate(q, v, obstacles)
+    weighted = DangerEvaluation(plant, spheres, TABLE1, CAP,
+                                region_weights={"hand": 2.5}).evaluate(q, v, obstacles)
+    assert (plain.region == np.where(plain.obstacle == 0, hand, chest)).all()
+    assert (weighted.region == plain.region).all()
+    on_hand = plain.region == hand
+    assert on_hand.any() and (~on_hand).any() and (plain.di[on_hand] > 0).any()
+    np.testing.assert_allclose(weighted.di[on_hand], 2.5 * plain.di[on_hand], rtol=1e-12)
+    np.testing.assert_array_equal(weighted.di[~on_hand], plain.di[~on_hand])
+    # The factors stay the paper's; only their product is weighted.
+    np.testing.assert_array_equal(weighted.f_d, plain.f_d)
+
+
+def test_plain_obstacles_have_no_region(arm):
+    plant, spheres = arm
+    report = DangerEvaluation(plant, spheres, TABLE1, CAP).evaluate(
+        np.zeros(3), np.zeros(3), _obstacles([[0.9, 0.0, 0.4]], 0.1))
+    assert len(report) and (report.region == -1).all()

@@ -12,6 +12,7 @@ SUBSYSTEMS = {"plant", "scene_graph", "human_bodies", "perception", "task_planne
               "gravity_compensation", "effort_limiter"}
 EXPORTS = {"measured_state", "commanded_state", "planned_state", "mode", "virtual_forces",
            "status", "replan_request", "plan_id", "max_di_measured", "max_di_planned",
+           "obstacle_di", "obstacle_region",
            "min_perceived_distance", "true_distances", "human_positions", "effort",
            "perceived_spheres", "true_spheres", "measured_report", "commanded_report",
            "query_object"}
@@ -48,3 +49,48 @@ def test_model_dependent_errors_name_the_field(override, field):
     with pytest.raises(ScenarioError) as e:
         MakeSafetyDiagram(LoadScenario("planar_clear", overrides=overrides))
     assert field in str(e.value)
+
+
+def test_errors_found_while_building_name_the_scenario_file(tmp_path):
+    path = tmp_path / "my_arm.yaml"
+    path.write_text("name: mine\ntask: {waypoints: [[0, 0, 0], [0, 3.0, 0]], times: [0, 2]}\n")
+    with pytest.raises(ScenarioError, match=r"my_arm\.yaml: task\.waypoints\[1\]\[1\]"):
+        MakeSafetyDiagram(LoadScenario(path))
+
+
+def test_empty_gains_are_sized_from_the_controller_plants_mass_matrix():
+    """kp = M_max w^2 and kd = 2 M_max w, kd capped at 0.2 M_min / dt (AutoPidGains)."""
+    import numpy as np
+
+    from drake_safety.diagram import ControllerPlant
+
+    scenario = LoadScenario("planar_pass", overrides=[
+        "controller.kp=[]", "controller.ki=[]", "controller.kd=[]",
+        "controller.auto_bandwidth_rad_s=10"])
+    diagram = MakeSafetyDiagram(scenario)
+    plant = ControllerPlant(diagram)
+    context = plant.CreateDefaultContext()
+    # M_11 is largest stretched out: link inertias about joint 1 (rods, COM at mid-length)
+    # m (L^2/12 + r^2/4... ) ~ the planar SDF's inertias; compare with the model's own value
+    # at q = 0 against the hand-computed rod sum 2(0.4^2/3) + 1.5(0.4^2/12 + 0.6^2)
+    # + 1.0(0.4^2/12 + 1.0^2) = 1.88 kg m^2 (thin rods; the SDF's radius adds < 1 %).
+    plant.SetPositions(context, np.zeros(3))
+    m11 = plant.CalcMassMatrix(context)[0, 0]
+    assert m11 == pytest.approx(2 * 0.16 / 3 + 1.5 * (0.16 / 12 + 0.36) + 1.0 * (0.16 / 12 + 1),
+                                rel=0.01)
+    pid = diagram.GetSubsystemByName("pid")
+    kp, kd = pid.get_Kp_vector(), pid.get_Kd_vector()
+    assert kp[0] == pytest.approx(m11 * 100, rel=1e-9)   # the arm is stretched at q = 0
+    assert kd[0] == pytest.approx(2 * m11 * 10, rel=1e-9)
+    assert (pid.get_Ki_vector() == 0).all()
+    # Stability: every joint's kd dt / M_jj stays inside the bound MakeSafetyDiagram checks.
+    for q in ([0, 0, 0], [0, 2.5, 2.5], [0, -2.5, -2.5]):
+        plant.SetPositions(context, np.asarray(q, float))
+        assert (kd * 1e-3 / np.diag(plant.CalcMassMatrix(context)) < 0.5).all()
+
+
+def test_given_gains_are_used_as_they_are():
+    diagram = MakeSafetyDiagram(LoadScenario("planar_pass"))
+    pid = diagram.GetSubsystemByName("pid")
+    assert list(pid.get_Kp_vector()) == [400.0, 250.0, 100.0]
+    assert list(pid.get_Kd_vector()) == [40.0, 25.0, 10.0]

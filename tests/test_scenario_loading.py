@@ -148,3 +148,37 @@ def test_exactly_one_source():
         LoadScenario()
     with pytest.raises(ValueError):
         LoadScenario("planar_clear", data="name: x")
+
+
+def test_an_empty_scenario_file_is_an_error(tmp_path):
+    path = tmp_path / "empty.yaml"
+    path.write_text("# nothing but a comment\n")
+    with pytest.raises(ScenarioError, match=r"empty\.yaml: the scenario is empty"):
+        LoadScenario(path)
+
+
+def test_a_file_that_is_not_utf8_names_the_file(tmp_path):
+    path = tmp_path / "latin1.yaml"
+    path.write_bytes("name: caf\xe9\n".encode("latin-1"))
+    with pytest.raises(ScenarioError, match=r"latin1\.yaml: not a UTF-8 text file"):
+        LoadScenario(path)
+
+
+def test_tagged_values_in_directives_reach_drake():
+    scenario = LoadScenario(data="""
+name: tagged
+directives:
+  - add_weld: {parent: world, child: a::b, X_PC: {rotation: !Rpy {deg: [0, 0, 90]}}}
+""")
+    rotation = scenario.directives[0].add_weld.X_PC.rotation
+    assert list(rotation.value.deg) == [0.0, 0.0, 90.0]
+
+
+@pytest.mark.parametrize("weights, message", [
+    ("{elbow: 2.0}", "unknown body region 'elbow'"),
+    ("{hand: 0.0}", "must be a finite number > 0"),
+    ("{hand: -1}", "must be a finite number > 0"),
+])
+def test_bad_region_weights_are_refused(weights, message):
+    with pytest.raises(ScenarioError, match=f"safety.region_weights.*{message}"):
+        LoadScenario(data=f"name: w\nsafety: {{region_weights: {weights}}}\n")

@@ -130,7 +130,7 @@ def test_outputs_are_written(runs, tmp_path):
     with np.load(tmp_path / "log.npz", allow_pickle=False) as log:
         assert log["t"].shape[0] == log["measured_state"].shape[0]
         assert np.isfinite(log["commanded_state"]).all()
-    for png in ("joints.png", "distance.png", "danger_index.png", "mode.png"):
+    for png in ("joints.png", "distance.png", "danger_index.png", "tool.png", "mode.png"):
         assert (tmp_path / png).stat().st_size > 10_000
     assert not (tmp_path / "playback.html").exists()  # nothing recorded without meshcat
 
@@ -146,3 +146,22 @@ def test_control_path_is_finite_and_bounded(runs, name):
     assert (np.abs(log["effort"]) <= limits + 1e-9).all()
     v_limit = plant.GetVelocityUpperLimits()
     assert (np.abs(log["commanded_state"][:, 3:]) <= v_limit + 1e-9).all()
+
+
+def test_tool_position_is_logged_and_the_closest_obstacle_named(runs):
+    r = runs("planar_pass")
+    log, s = r.log, r.summary
+    assert log["ee_position"].shape == (log["t"].shape[0], 3)
+    # planar_3dof names no tool frame: the last sphere body's origin (link3's, the elbow of
+    # the last joint) is logged, 0.4 m links turning about -y (positive q raises the arm).
+    q = log["measured_state"][:, :3]
+    x = 0.4 * (np.cos(q[:, 0]) + np.cos(q[:, 0] + q[:, 1]))
+    z = 0.4 * (np.sin(q[:, 0]) + np.sin(q[:, 0] + q[:, 1]))
+    np.testing.assert_allclose(log["ee_position"][:, 0], x, atol=1e-9)
+    np.testing.assert_allclose(log["ee_position"][:, 2], z, atol=1e-9)
+    np.testing.assert_allclose(log["ee_position"][:, 1], 0.0, atol=1e-9)
+    assert s["closest_person"] == s["obstacle_names"][0]
+    assert s["closest_body_region"] == "none"  # a plain sphere obstacle is no body part
+    assert s["max_danger_obstacle"] == s["obstacle_names"][0]
+    assert s["max_danger_body_region"] == "none"
+    assert log["obstacle_di"].max() == pytest.approx(s["max_danger_index"])

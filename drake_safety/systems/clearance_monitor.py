@@ -33,6 +33,11 @@ class ClearanceMonitor(LeafSystem):
         self.distances_output = self.DeclareVectorOutputPort(
             "distances", max(self._k, 1), self._calc)
 
+    @property
+    def evaluation(self) -> DangerEvaluation:
+        """The ground-truth (world plant) evaluation whose sphere centres this system uses."""
+        return self._evaluation
+
     def _calc(self, context, output: BasicVector):
         out = np.full(max(self._k, 1), FAR_AWAY_M)
         spheres = self.true_spheres_input.Eval(context)

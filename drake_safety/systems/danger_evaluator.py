@@ -6,6 +6,7 @@ one on the task planner's proposed next state (the paper's trigger looks at both
 
 from __future__ import annotations
 
+import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
@@ -16,9 +17,13 @@ from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
 class DangerEvaluator(LeafSystem):
     """Input ports: ``state`` ([q; qdot], 2n), ``obstacles`` (SphereSet).
     Output ports: ``report`` (DangerReport), ``max_danger_index`` (1), ``min_distance`` (1, the
-    smallest critical-point distance as perceived; 1e3 m with no obstacles)."""
+    smallest critical-point distance as perceived; 1e3 m with no obstacles), and per obstacle
+    id 0..num_obstacles-1: ``obstacle_danger_index`` (the largest DI over the links' critical
+    points on that obstacle; 0 when it is not seen) and ``obstacle_region`` (the ISO/TS 15066
+    body-region code of that worst point, -1 for none), so a log says which part of which
+    person was in danger."""
 
-    def __init__(self, evaluation: DangerEvaluation):
+    def __init__(self, evaluation: DangerEvaluation, num_obstacles: int = 1):
         super().__init__()
         self._evaluation = evaluation
         n = evaluation.nv
@@ -35,6 +40,13 @@ class DangerEvaluator(LeafSystem):
         self.min_distance_output = self.DeclareVectorOutputPort(
             "min_distance", 1, self._calc_min_distance,
             prerequisites_of_calc={self.report_output.cache_entry().ticket()})
+        self._k = max(int(num_obstacles), 1)
+        self.obstacle_danger_output = self.DeclareVectorOutputPort(
+            "obstacle_danger_index", self._k, self._calc_obstacle_danger,
+            prerequisites_of_calc={self.report_output.cache_entry().ticket()})
+        self.obstacle_region_output = self.DeclareVectorOutputPort(
+            "obstacle_region", self._k, self._calc_obstacle_region,
+            prerequisites_of_calc={self.report_output.cache_entry().ticket()})
 
     def _calc_report(self, context, output):
         x = self.state_input.Eval(context)
@@ -47,3 +59,19 @@ class DangerEvaluator(LeafSystem):
 
     def _calc_min_distance(self, context, output: BasicVector):
         output.SetAtIndex(0, min(self.report_output.Eval(context).min_distance, 1e3))
+
+    def _worst_per_obstacle(self, report: DangerReport):
+        """(DI, region) of the worst critical point per obstacle id 0..k-1."""
+        di = np.zeros(self._k)
+        region = np.full(self._k, -1.0)
+        for row in np.flatnonzero((report.obstacle >= 0) & (report.obstacle < self._k)):
+            k = report.obstacle[row]
+            if region[k] < -0.5 or report.di[row] > di[k]:
+                di[k], region[k] = report.di[row], report.region[row]
+        return di, region
+
+    def _calc_obstacle_danger(self, context, output: BasicVector):
+        output.SetFromVector(self._worst_per_obstacle(self.report_output.Eval(context))[0])
+
+    def _calc_obstacle_region(self, context, output: BasicVector):
+        output.SetFromVector(self._worst_per_obstacle(self.report_output.Eval(context))[1])

@@ -26,6 +26,11 @@ class GravityCompensation(LeafSystem):
         self.state_input = self.DeclareVectorInputPort("state", nq + nv)
         self.torque_output = self.DeclareVectorOutputPort("torque", nv, self._calc)
 
+    @property
+    def plant(self):
+        """The (controller) plant whose gravity is compensated."""
+        return self._plant
+
     def _calc(self, context, output: BasicVector):
         q = self.state_input.Eval(context)[: self._nq]
         if not np.isfinite(q).all():
