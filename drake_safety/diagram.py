@@ -186,7 +186,8 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
         system.set_name(name)
         return builder.AddSystem(system)
 
-    humans = add(HumanBodies(scenario.humans, scene_graph), "human_bodies")
+    humans = add(HumanBodies(scenario.humans, scene_graph, people=scenario.people),
+                 "human_bodies")
     builder.Connect(humans.geometry_pose_output,
                     scene_graph.get_source_pose_port(humans.source_id()))
     perception = add(SpherePerception(scenario.perception), "perception")

@@ -19,6 +19,7 @@ from pydrake.common.yaml import yaml_load_typed
 from pydrake.multibody.parsing import ModelDirective
 
 from drake_safety.bodies.body_regions import region_weight_table
+from drake_safety.bodies.person import PersonConfig, validate_person
 from drake_safety.core.danger import DangerParams
 
 
@@ -252,7 +253,11 @@ class Scenario:
     #: way manipulation's scenarios write them; processed after the arm is added (world.py).
     directives: list[ModelDirective] = field(default_factory=list)
     task: TaskConfig = field(default_factory=TaskConfig)
+    #: Plain obstacles (spheres and capsules on keyframes): obstacle ids 0..H-1.
     humans: list[HumanBodyConfig] = field(default_factory=list)
+    #: People (bodies/person.py: a skeleton of spheres with body regions, scripted motions):
+    #: one obstacle each, ids H..H+P-1 after the humans.
+    people: list[PersonConfig] = field(default_factory=list)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
@@ -450,8 +455,14 @@ def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | N
              "is; a jump would be a step command)")
     _require(t.goal_tolerance_rad > 0, where, "task.goal_tolerance_rad", "must be > 0")
     _require(t.replan_speed_rad_s > 0, where, "task.replan_speed_rad_s", "must be > 0")
-    names = [h.name for h in s.humans]
-    _require(len(set(names)) == len(names), where, "humans[*].name", "must be unique")
+    names = [h.name for h in s.humans] + [person.name for person in s.people]
+    _require(len(set(names)) == len(names), where, "humans[*].name",
+             f"and people[*].name must be unique (one name per obstacle), got {names}")
+    for k, person in enumerate(s.people):
+        try:
+            validate_person(person, k)
+        except ValueError as e:
+            raise ScenarioError(f"{where}: {e}") from None
     for k, h in enumerate(s.humans):
         f = f"humans[{k}]"
         _require(h.shape in ("sphere", "capsule"), where, f"{f}.shape",

@@ -12,8 +12,11 @@ from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 
+from drake_safety.bodies.body_regions import BODY_REGIONS, NO_REGION, region_code
 from drake_safety.bodies.motion import KeyframeMotion
 from drake_safety.bodies.obstacle_spheres import body_spheres, capsule_spheres
+from drake_safety.bodies.person import PART_NAMES, PersonConfig, PersonModel
+from drake_safety.bodies.person import PersonMotionConfig as Move
 from drake_safety.core.spheres import SphereSet
 from drake_safety.scenario import HumanBodyConfig
 from drake_safety.systems.human_bodies import HUMAN_RENDER_LABEL_BASE, HumanBodies
@@ -183,7 +186,7 @@ HUMANS = [
 ]
 
 
-def _build(humans, with_arm=False):
+def _build(humans, with_arm=False, people=()):
     builder = DiagramBuilder()
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, 1e-3)
     if with_arm:
@@ -193,7 +196,7 @@ def _build(humans, with_arm=False):
         AddDrakeSafetyPackage(parser)
         parser.AddModels(url="package://drake_safety/planar_3dof.sdf")
     plant.Finalize()
-    bodies = builder.AddSystem(HumanBodies(humans, scene_graph))
+    bodies = builder.AddSystem(HumanBodies(humans, scene_graph, people=people))
     builder.Connect(bodies.geometry_pose_output,
                     scene_graph.get_source_pose_port(bodies.source_id()))
     diagram = builder.Build()
@@ -357,3 +360,149 @@ def test_a_depth_camera_sees_the_human():
     context.SetTime(1.0)  # moved up 0.5 m: out of the centre pixel's ray
     depth, label = centre_pixel()
     assert not np.isfinite(depth) and label != HUMAN_RENDER_LABEL_BASE
+
+
+# --------------------------------------------------------------------------------- people
+
+TARGET = [0.45, 0.0, 1.1]
+PEOPLE = [
+    PersonConfig(name="operator", position=[0.9, 0.0], heading_deg=180.0, motions=[
+        Move(action="raise_hands", start=0.2, duration=0.5, target=TARGET)]),
+    PersonConfig(name="visitor", height=1.6, position=[-1.0, 2.0], heading_deg=-90.0,
+                 rgba=[0.2, 0.4, 0.9, 0.7], motions=[
+                     Move(action="walk", start=0.0, duration=1.0, to=[-1.0, 1.0])]),
+]
+N_PERSON = 38  # spheres per person (bodies/person.py)
+N_ARM = len(body_spheres(HUMANS[1])[1])
+
+
+@pytest.fixture(scope="module")
+def with_people():
+    return _build(HUMANS, people=PEOPLE)
+
+
+def test_people_get_obstacle_ids_after_the_plain_bodies(with_people):
+    diagram, _, _, bodies = with_people
+    assert bodies.body_names == ["head", "arm", "operator", "visitor"]
+    assert bodies.num_bodies == 4 and bodies.num_people == 2 and bodies.num_plain_bodies == 2
+    assert bodies.obstacle_is_person == [False, False, True, True]
+    assert bodies.GetOutputPort("positions").size() == 12
+    assert bodies.num_spheres == 1 + N_ARM + 2 * N_PERSON
+    context = diagram.CreateDefaultContext()
+    spheres = bodies.true_spheres_output.Eval(bodies.GetMyContextFromRoot(context))
+    np.testing.assert_array_equal(
+        spheres.obstacle_ids, [0] + [1] * N_ARM + [2] * N_PERSON + [3] * N_PERSON)
+    assert (spheres.regions[:1 + N_ARM] == NO_REGION).all()
+    for obstacle in (2, 3):
+        codes = spheres.regions[spheres.obstacle_ids == obstacle]
+        assert sorted(set(codes.tolist())) == list(range(len(BODY_REGIONS)))
+        np.testing.assert_array_equal(bodies.obstacle_regions[obstacle],
+                                      np.arange(len(BODY_REGIONS)))
+    np.testing.assert_array_equal(bodies.obstacle_regions[0], [NO_REGION])
+    np.testing.assert_array_equal(bodies.sphere_regions, spheres.regions)
+    np.testing.assert_array_equal(bodies.sphere_obstacle_ids, spheres.obstacle_ids)
+    assert bodies.sphere_labels[0] == "head"
+    assert "operator/hand_right" in bodies.sphere_labels
+
+
+@pytest.mark.parametrize("t", [0.0, 0.45, 0.7, 1.0, 2.0])
+def test_people_spheres_and_positions(with_people, t):
+    diagram, _, _, bodies = with_people
+    context = diagram.CreateDefaultContext()
+    context.SetTime(t)
+    sub = bodies.GetMyContextFromRoot(context)
+    spheres = bodies.true_spheres_output.Eval(sub)
+    assert spheres.stamp == t
+    # The plain bodies are unchanged by the people.
+    np.testing.assert_allclose(spheres.p_WC[0], KeyframeMotion.from_config(HUMANS[0]).position(t))
+    operator = spheres.obstacle_ids == 2
+    hands = spheres.p_WC[operator & (spheres.regions == region_code("hand"))]
+    if t >= 0.7:  # raise_hands ended: both hand centres at the target, at rest
+        np.testing.assert_allclose(hands, [TARGET, TARGET], atol=1e-9)
+        np.testing.assert_allclose(spheres.v_WC[operator], 0.0, atol=1e-12)
+    # The visitor (1.6 m) walks from (-1, 2) to (-1, 1) over [0, 1] s (min-jerk).
+    tau = min(t, 1.0)
+    y = 2.0 - (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+    pelvis = [-1.0, y, 0.530 * 1.6]
+    positions = bodies.positions_output.Eval(sub).reshape(4, 3)
+    np.testing.assert_allclose(positions[3], pelvis, atol=1e-12)
+    np.testing.assert_allclose(positions[2], [0.9, 0.0, 0.530 * 1.75], atol=1e-12)
+    np.testing.assert_allclose(bodies.body_positions_at(t), positions, atol=1e-15)
+    # The same as the models on their own.
+    for k, cfg in enumerate(PEOPLE):
+        p, v = PersonModel(cfg).spheres_at(t)
+        mask = spheres.obstacle_ids == 2 + k
+        np.testing.assert_allclose(spheres.p_WC[mask], p, atol=1e-15)
+        np.testing.assert_allclose(spheres.v_WC[mask], v, atol=1e-15)
+
+
+def test_people_poses_are_published(with_people):
+    diagram, _, scene_graph, bodies = with_people
+    context = diagram.CreateDefaultContext()
+    sg_context = scene_graph.GetMyContextFromRoot(context)
+    inspector = scene_graph.model_inspector()
+    for t in (0.0, 0.45, 0.8):
+        context.SetTime(t)
+        query = scene_graph.get_query_output_port().Eval(sg_context)
+        for k, cfg in enumerate(PEOPLE):
+            model = PersonModel(cfg)
+            R_WG, p_WG = model.segment_poses_at(t)
+            geometry_ids = bodies.obstacle_geometry_ids[2 + k]
+            assert len(geometry_ids) == len(model.segment_shapes) == 16
+            assert len(bodies.obstacle_frame_ids[2 + k]) == len(PART_NAMES)
+            for g, geometry_id in enumerate(geometry_ids):
+                X_WG = query.GetPoseInWorld(geometry_id)
+                np.testing.assert_allclose(X_WG.translation(), p_WG[g], atol=1e-12)
+                np.testing.assert_allclose(X_WG.rotation().matrix(), R_WG[g], atol=1e-12)
+                assert inspector.GetName(geometry_id) == \
+                    f"{cfg.name}/{model.segment_shapes[g].name}"
+        if t == 0.8:  # the operator's hand geometries (their centres) at the target
+            for side in ("left", "right"):
+                g = [s.name for s in PersonModel(PEOPLE[0]).segment_shapes].index(f"hand_{side}")
+                X_WG = query.GetPoseInWorld(bodies.obstacle_geometry_ids[2][g])
+                np.testing.assert_allclose(X_WG.translation(), TARGET, atol=1e-9)
+
+
+def test_people_geometry_roles(with_people):
+    _, _, scene_graph, bodies = with_people
+    inspector = scene_graph.model_inspector()
+    for k, cfg in enumerate(PEOPLE):
+        obstacle = 2 + k
+        frames = bodies.obstacle_frame_ids[obstacle]
+        assert [inspector.GetName(f) for f in frames] == [f"{cfg.name}/{p}" for p in PART_NAMES]
+        for geometry_id in bodies.obstacle_geometry_ids[obstacle]:
+            assert inspector.GetFrameId(geometry_id) in frames
+            assert inspector.GetProximityProperties(geometry_id) is None
+            rgba = inspector.GetIllustrationProperties(geometry_id).GetProperty("phong",
+                                                                                 "diffuse")
+            np.testing.assert_allclose([rgba.r(), rgba.g(), rgba.b(), rgba.a()], cfg.rgba)
+            perception = inspector.GetPerceptionProperties(geometry_id)
+            assert int(perception.GetProperty("label", "id")) == \
+                HUMAN_RENDER_LABEL_BASE + obstacle
+
+
+def test_people_only_and_next_to_the_arm():
+    pytest.importorskip("drake_safety.resources")
+    # The operator's raised hands reach into the planar arm's workspace: no crash, no contact.
+    diagram, plant, scene_graph, bodies = _build([], with_arm=True, people=PEOPLE[:1])
+    assert bodies.body_names == ["operator"]
+    simulator = Simulator(diagram)
+    simulator.AdvanceTo(0.05)
+    context = simulator.get_context()
+    spheres = bodies.true_spheres_output.Eval(bodies.GetMyContextFromRoot(context))
+    np.testing.assert_array_equal(spheres.obstacle_ids, np.zeros(N_PERSON, int))
+    assert np.isfinite(plant.GetPositions(plant.GetMyContextFromRoot(context))).all()
+    query = scene_graph.get_query_output_port().Eval(scene_graph.GetMyContextFromRoot(context))
+    person_geometries = set(bodies.obstacle_geometry_ids[0])
+    assert all(not {p.id_A, p.id_B} & person_geometries
+               for p in query.ComputePointPairPenetration())
+
+
+def test_people_validation():
+    scene_graph = SceneGraph()
+    with pytest.raises(ValueError, match=r"people\[1\] \(operator\)\.name is used"):
+        HumanBodies([], scene_graph, people=[PEOPLE[0], PEOPLE[0]])
+    bad = PersonConfig(name="visitor", motions=[Move(action="walk", duration=-1.0, to=[0, 0])])
+    with pytest.raises(ValueError,
+                       match=r"people\[1\] \(visitor\)\.motions\[0\]\.duration must be > 0"):
+        HumanBodies([], scene_graph, people=[PEOPLE[0], bad])

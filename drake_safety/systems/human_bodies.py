@@ -1,15 +1,29 @@
-"""HumanBodies: people and objects that move on keyframes, shown in SceneGraph.
+"""HumanBodies: people and objects that move on scripts, shown in SceneGraph.
 
-Each body of a scenario's ``humans`` list is one obstacle (its obstacle id is its index in the
-list). The system is a SceneGraph geometry source: one frame per body, carrying the body's visual
-shape with an illustration role (Meshcat) and a perception role (an ``RgbdSensor`` sees it), but
-no proximity role: human geometry with a proximity role that overlaps the robot makes the
-MultibodyPlant throw (DRAKE_NOTES.md). Distances to the robot come from the sphere sets instead.
+Two kinds of obstacle, each with one obstacle id:
 
-Frames: the body frame B has its origin at the body's reference point (``KeyframeMotion``) and
-its axes parallel to the world's (bodies translate only), so ``X_WB = (I, p_WB(t))`` and the
+* plain bodies, a scenario's ``humans`` list (a sphere or a capsule on minimum-jerk keyframes):
+  obstacle ids 0 .. H-1, in list order;
+* people, a scenario's ``people`` list (``bodies/person.py``: a skeleton of 38 spheres with
+  ISO/TS 15066 body regions, scripted motions): obstacle ids H .. H+P-1.
+
+The system is a SceneGraph geometry source. Every geometry has an illustration role (Meshcat)
+and a perception role (an ``RgbdSensor`` sees it, render label
+``HUMAN_RENDER_LABEL_BASE + obstacle id``), but no proximity role: human geometry with a
+proximity role that overlaps the robot makes the MultibodyPlant throw (DRAKE_NOTES.md).
+Distances to the robot come from the sphere sets instead.
+
+Frames. A plain body's frame B has its origin at the body's reference point (``KeyframeMotion``)
+and its axes parallel to the world's (bodies translate only), so ``X_WB = (I, p_WB(t))`` and the
 spheres of ``obstacle_spheres.body_spheres`` sit at ``p_WS = p_WB + p_BS``. A capsule's geometry
-G is posed in B with ``R_BG`` mapping Drake's capsule axis (G's z) onto ``cfg.axis``.
+G is posed in B with ``R_BG`` mapping Drake's capsule axis (G's z) onto ``cfg.axis``. A person
+has one frame F per rigid part (``person.PART_NAMES``: torso, upper arms, forearms with hands,
+legs) posed at ``X_WF(t)``, and one geometry per visual segment (``PersonModel.segment_shapes``)
+fixed in its part's frame at ``X_FG``: 7 frames and 16 geometries per person (a frame per
+segment would cost 16 poses per tick for nothing: segments of one part never move relative to
+one another).
+
+Per tick, one evaluation per time (a cache entry) feeds all three output ports.
 """
 
 from __future__ import annotations
@@ -31,13 +45,15 @@ from pydrake.geometry import (
 from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
+from drake_safety.bodies.body_regions import NO_REGION
 from drake_safety.bodies.motion import KeyframeMotion
 from drake_safety.bodies.obstacle_spheres import body_spheres
+from drake_safety.bodies.person import PART_NAMES, PersonModel
 from drake_safety.core.spheres import SphereSet
 from drake_safety.scenario import HumanBodyConfig
 
-#: Render label of body i is ``RenderLabel(HUMAN_RENDER_LABEL_BASE + i)``: far above the labels
-#: MultibodyPlant assigns (its body indices), below ``RenderLabel.kMaxUnreserved``.
+#: Render label of obstacle i is ``RenderLabel(HUMAN_RENDER_LABEL_BASE + i)``: far above the
+#: labels MultibodyPlant assigns (its body indices), below ``RenderLabel.kMaxUnreserved``.
 HUMAN_RENDER_LABEL_BASE = 10000
 
 
@@ -52,48 +68,107 @@ def _shape_and_pose(cfg: HumanBodyConfig):
     raise ValueError(f"{cfg.name}: shape must be 'sphere' or 'capsule', got {cfg.shape!r}")
 
 
+def _roles(scene_graph, source_id, geometry_id, rgba, obstacle_id):
+    """Illustration and perception roles (never proximity) for one geometry."""
+    color = Rgba(*rgba)
+    illustration = IllustrationProperties()
+    illustration.AddProperty("phong", "diffuse", color)
+    scene_graph.AssignRole(source_id, geometry_id, illustration)
+    perception = PerceptionProperties()
+    perception.AddProperty("phong", "diffuse", color)
+    perception.AddProperty("label", "id", RenderLabel(HUMAN_RENDER_LABEL_BASE + obstacle_id))
+    scene_graph.AssignRole(source_id, geometry_id, perception)
+
+
+class _Snapshot:
+    """Everything at one time: the sphere set, the obstacles' reference points and the
+    people's part poses (R_WF (7, 3, 3), p_WF (7, 3) per person)."""
+
+    __slots__ = ("spheres", "positions", "part_poses")
+
+    def __init__(self, spheres, positions, part_poses):
+        self.spheres = spheres
+        self.positions = positions
+        self.part_poses = part_poses
+
+
 class HumanBodies(LeafSystem):
-    """Obstacles moving on minimum-jerk keyframes; a SceneGraph geometry source.
+    """Obstacles moving on scripts (plain bodies on keyframes, people); a SceneGraph geometry
+    source.
 
     Output ports:
-        geometry_pose: ``FramePoseVector`` of the body frames; connect it to
+        geometry_pose: ``FramePoseVector`` of every frame of every obstacle; connect it to
             ``scene_graph.get_source_pose_port(self.source_id())``.
-        true_spheres: ``SphereSet`` (abstract) of every body's spheres at the context time
-            (ground truth: stamp = t, velocities = the bodies' velocities).
-        positions: vector ``[p_WB_0; p_WB_1; ...]`` (3 per body) of the reference points [m],
-            for logging.
+        true_spheres: ``SphereSet`` (abstract) of every obstacle's spheres at the context time
+            (ground truth: stamp = t, exact velocities, ``regions``: a person's spheres carry
+            their body region codes, a plain body's -1).
+        positions: vector ``[p_W0; p_W1; ...]`` (3 per obstacle) of the reference points [m]
+            (a plain body's reference point, a person's pelvis centre), for logging.
 
     Attributes:
-        frame_ids: SceneGraph ``FrameId`` of each body.
-        geometry_ids: SceneGraph ``GeometryId`` of each body's visual geometry.
-        body_names: the bodies' names (``cfg.name``).
-        motions: the ``KeyframeMotion`` of each body.
+        body_names: one name per obstacle (plain bodies, then people); index = obstacle id.
+        frame_ids, geometry_ids: SceneGraph ids of each plain body's frame and geometry.
+        motions: the ``KeyframeMotion`` of each plain body.
+        person_models: the ``PersonModel`` of each person (obstacle id = num_plain_bodies + k).
+        obstacle_frame_ids, obstacle_geometry_ids: per obstacle, the list of its frame ids
+            (a person: one per ``person.PART_NAMES``) and geometry ids (a person: one per
+            ``PersonModel.segment_shapes``).
+        obstacle_is_person: per obstacle, whether it is a person.
+        sphere_obstacle_ids, sphere_regions: (N,) obstacle id and region code of every sphere
+            of ``true_spheres`` (fixed order); sphere_labels: (N,) "obstacle/part" names
+            (a plain body: its name).
+        obstacle_regions: per obstacle, the sorted region codes of its spheres.
     """
 
-    def __init__(self, humans: list[HumanBodyConfig], scene_graph: SceneGraph,
+    def __init__(self, humans: list[HumanBodyConfig], scene_graph: SceneGraph, people=(),
                  source_name: str = "human_bodies"):
-        """Registers the bodies with ``scene_graph``.
+        """Registers the obstacles with ``scene_graph``.
 
         Args:
-            humans: the bodies; body i gets obstacle id i. May be empty.
+            humans: the plain bodies; body i gets obstacle id i. May be empty.
             scene_graph: the SceneGraph to register with (before its context is created).
+            people: ``person.PersonConfig`` list; person k gets obstacle id len(humans) + k.
             source_name: the geometry source's name (unique per SceneGraph).
 
         Raises:
-            ValueError: A body with an unknown shape, impossible dimensions or motion.
+            ValueError: A body with an unknown shape, impossible dimensions or motion; a person
+                with impossible values (the message names ``people[k] (name).field``) or a
+                name used twice among the people.
         """
         super().__init__()
         self._humans = list(humans)
-        self.body_names = [h.name for h in self._humans]
+        people = list(people)
+        names = [p.name for p in people]
+        for k, name in enumerate(names):
+            if name in names[:k]:
+                raise ValueError(f"people[{k}] ({name}).name is used by people"
+                                 f"[{names.index(name)}] too: names must be unique")
+        self.person_models = [PersonModel(p, k) for k, p in enumerate(people)]
+        num_plain = len(self._humans)
+        self.body_names = [h.name for h in self._humans] + names
         self.motions = [KeyframeMotion.from_config(h) for h in self._humans]
         spheres = [body_spheres(h) for h in self._humans]
         counts = np.array([len(r) for _, r in spheres], dtype=np.int64)
-        self._body_of_sphere = np.repeat(np.arange(len(self._humans), dtype=np.int64), counts)
+        self._body_of_sphere = np.repeat(np.arange(num_plain, dtype=np.int64), counts)
         self._p_BS = (np.concatenate([p for p, _ in spheres]) if spheres
                       else np.zeros((0, 3)))
-        self._radii = (np.concatenate([r for _, r in spheres]) if spheres else np.zeros(0))
-        self._first_sphere = np.concatenate([[0], np.cumsum(counts)[:-1]]).astype(np.int64) \
-            if len(counts) else np.zeros(0, np.int64)
+        self._plain_radii = (np.concatenate([r for _, r in spheres]) if spheres
+                             else np.zeros(0))
+        ids = [self._body_of_sphere] + [np.full(m.num_spheres, num_plain + k, np.int64)
+                                        for k, m in enumerate(self.person_models)]
+        regions = [np.full(len(self._plain_radii), NO_REGION, np.int64)] + [
+            m.regions for m in self.person_models]
+        self._radii = np.concatenate([self._plain_radii] + [m.radii for m in self.person_models])
+        self.sphere_obstacle_ids = np.concatenate(ids)
+        self.sphere_regions = np.concatenate(regions)
+        for a in (self._radii, self.sphere_obstacle_ids, self.sphere_regions):
+            a.setflags(write=False)
+        self.sphere_labels = [self._humans[i].name for i in self._body_of_sphere] + [
+            f"{m.name}/{label}" for m in self.person_models for label in m.sphere_names]
+        self.obstacle_is_person = [False] * num_plain + [True] * len(people)
+        self.obstacle_regions = [
+            np.unique(self.sphere_regions[self.sphere_obstacle_ids == i])
+            for i in range(len(self.body_names))]
 
         self._source_id = scene_graph.RegisterSource(source_name)
         self.frame_ids = []
@@ -103,24 +178,35 @@ class HumanBodies(LeafSystem):
             shape, X_BG = _shape_and_pose(h)
             geometry_id = scene_graph.RegisterGeometry(
                 self._source_id, frame_id, GeometryInstance(X_BG, shape, f"{h.name}_visual"))
-            rgba = Rgba(*h.rgba)
-            illustration = IllustrationProperties()
-            illustration.AddProperty("phong", "diffuse", rgba)
-            scene_graph.AssignRole(self._source_id, geometry_id, illustration)
-            perception = PerceptionProperties()
-            perception.AddProperty("phong", "diffuse", rgba)
-            perception.AddProperty("label", "id", RenderLabel(HUMAN_RENDER_LABEL_BASE + i))
-            scene_graph.AssignRole(self._source_id, geometry_id, perception)
+            _roles(scene_graph, self._source_id, geometry_id, h.rgba, i)
             self.frame_ids.append(frame_id)
             self.geometry_ids.append(geometry_id)
+        self.obstacle_frame_ids = [[f] for f in self.frame_ids]
+        self.obstacle_geometry_ids = [[g] for g in self.geometry_ids]
+        for k, (cfg, model) in enumerate(zip(people, self.person_models, strict=True)):
+            frames = [scene_graph.RegisterFrame(self._source_id,
+                                                GeometryFrame(f"{cfg.name}/{part}"))
+                      for part in PART_NAMES]
+            geometries = []
+            for s, shape in enumerate(model.segment_shapes):
+                drake_shape = (Sphere(shape.radius) if shape.kind == "sphere"
+                               else Capsule(shape.radius, shape.length))
+                X_FG = RigidTransform(RotationMatrix(model.R_FG[s]), model.p_FG[s])
+                geometry_id = scene_graph.RegisterGeometry(
+                    self._source_id, frames[model.segment_part[s]],
+                    GeometryInstance(X_FG, drake_shape, f"{cfg.name}/{shape.name}"))
+                _roles(scene_graph, self._source_id, geometry_id, cfg.rgba, num_plain + k)
+                geometries.append(geometry_id)
+            self.obstacle_frame_ids.append(frames)
+            self.obstacle_geometry_ids.append(geometries)
 
         time_only = {self.time_ticket()}
-        # The true spheres at the context time, computed once per time for all three ports.
-        self._spheres_cache = self.DeclareCacheEntry(
-            "true_spheres_at_t",
-            ValueProducer(allocate=lambda: AbstractValue.Make(SphereSet.empty()),
+        # Everything at the context time, computed once per time for all three ports.
+        self._snapshot_cache = self.DeclareCacheEntry(
+            "snapshot_at_t",
+            ValueProducer(allocate=lambda: AbstractValue.Make(self._snapshot_at(0.0)),
                           calc=lambda context, value: value.set_value(
-                              self.true_spheres_at(context.get_time()))),
+                              self._snapshot_at(context.get_time()))),
             prerequisites_of_calc=time_only)
         self.geometry_pose_output = self.DeclareAbstractOutputPort(
             "geometry_pose", lambda: AbstractValue.Make(FramePoseVector()),
@@ -129,7 +215,7 @@ class HumanBodies(LeafSystem):
             "true_spheres", lambda: AbstractValue.Make(SphereSet.empty()),
             self._calc_true_spheres, prerequisites_of_calc=time_only)
         self.positions_output = self.DeclareVectorOutputPort(
-            "positions", 3 * len(self._humans), self._calc_positions,
+            "positions", 3 * len(self.body_names), self._calc_positions,
             prerequisites_of_calc=time_only)
 
     def source_id(self):
@@ -138,48 +224,79 @@ class HumanBodies(LeafSystem):
 
     @property
     def num_bodies(self) -> int:
+        """Number of obstacles (plain bodies and people)."""
+        return len(self.body_names)
+
+    @property
+    def num_plain_bodies(self) -> int:
         return len(self._humans)
+
+    @property
+    def num_people(self) -> int:
+        return len(self.person_models)
 
     @property
     def num_spheres(self) -> int:
         return self._radii.shape[0]
 
     def body_positions_at(self, t: float) -> np.ndarray:
-        """(num_bodies, 3) reference points p_WB [m] at time t."""
-        if not self.motions:
-            return np.zeros((0, 3))
-        return np.stack([m.position(t) for m in self.motions])
+        """(num_bodies, 3) reference points [m] at time t (a person: the pelvis centre)."""
+        rows = [m.position(t) for m in self.motions]
+        rows += [m.root_position_at(t) for m in self.person_models]
+        return np.stack(rows) if rows else np.zeros((0, 3))
 
     def body_velocities_at(self, t: float) -> np.ndarray:
-        """(num_bodies, 3) reference point velocities v_WB [m/s] at time t."""
-        if not self.motions:
-            return np.zeros((0, 3))
-        return np.stack([m.velocity(t) for m in self.motions])
+        """(num_bodies, 3) reference point velocities [m/s] at time t."""
+        rows = [m.velocity(t) for m in self.motions]
+        rows += [m.evaluate(t, frames=False).v_WR for m in self.person_models]
+        return np.stack(rows) if rows else np.zeros((0, 3))
+
+    def _snapshot_at(self, t: float) -> _Snapshot:
+        body = self._body_of_sphere
+        p_plain = np.zeros((0, 3))
+        v_plain = np.zeros((0, 3))
+        positions = []
+        if self.motions:
+            p_WB = np.stack([m.position(t) for m in self.motions])
+            v_WB = np.stack([m.velocity(t) for m in self.motions])
+            p_plain, v_plain = p_WB[body] + self._p_BS, v_WB[body]
+            positions.append(p_WB)
+        p_all, v_all, part_poses = [p_plain], [v_plain], []
+        for model in self.person_models:
+            state = model.evaluate(t)
+            p_all.append(state.p_WS)
+            v_all.append(state.v_WS)
+            positions.append(state.p_WR[None, :])
+            part_poses.append((state.R_WF, state.p_WF))
+        spheres = SphereSet(
+            p_WC=np.concatenate(p_all),
+            radii=self._radii,
+            v_WC=np.concatenate(v_all),
+            obstacle_ids=self.sphere_obstacle_ids,
+            stamp=t,
+            regions=self.sphere_regions,
+        )
+        positions = np.concatenate(positions) if positions else np.zeros((0, 3))
+        return _Snapshot(spheres, positions, part_poses)
 
     def true_spheres_at(self, t: float) -> SphereSet:
-        """The ground-truth ``SphereSet`` at time t (stamp t); empty without bodies."""
-        body = self._body_of_sphere
-        return SphereSet(
-            p_WC=self.body_positions_at(t)[body] + self._p_BS,
-            radii=self._radii,
-            v_WC=self.body_velocities_at(t)[body],
-            obstacle_ids=body,
-            stamp=t,
-        )
-
-    def _body_positions(self, context) -> np.ndarray:
-        """(num_bodies, 3) reference points at the context time, from the cached spheres."""
-        spheres = self._spheres_cache.Eval(context)
-        return spheres.p_WC[self._first_sphere] - self._p_BS[self._first_sphere]
+        """The ground-truth ``SphereSet`` at time t (stamp t); empty without obstacles."""
+        return self._snapshot_at(t).spheres
 
     def _calc_geometry_pose(self, context, output):
+        snapshot = self._snapshot_cache.Eval(context)
         poses = output.get_mutable_value()
         poses.clear()
-        for frame_id, p in zip(self.frame_ids, self._body_positions(context), strict=True):
+        for frame_id, p in zip(self.frame_ids, snapshot.positions, strict=False):
             poses.set_value(frame_id, RigidTransform(p))
+        num_plain = len(self._humans)
+        for k, (R_WF, p_WF) in enumerate(snapshot.part_poses):
+            for frame_id, R, p in zip(self.obstacle_frame_ids[num_plain + k], R_WF, p_WF,
+                                      strict=True):
+                poses.set_value(frame_id, RigidTransform(RotationMatrix(R), p))
 
     def _calc_true_spheres(self, context, output):
-        output.set_value(self._spheres_cache.Eval(context))
+        output.set_value(self._snapshot_cache.Eval(context).spheres)
 
     def _calc_positions(self, context, output):
-        output.SetFromVector(self._body_positions(context).reshape(-1))
+        output.SetFromVector(self._snapshot_cache.Eval(context).positions.reshape(-1))
