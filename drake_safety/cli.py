@@ -1,4 +1,4 @@
-"""The ``drake-safety`` command line: ``paper``, ``run``, ``diagram``, ``bench``."""
+"""The ``drake-safety`` command line: ``paper``, ``run``, ``diagram``, ``bench``, ``spheres``."""
 
 from __future__ import annotations
 
@@ -31,6 +31,30 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_spheres(args) -> int:
+    from drake_safety.bodies.sphere_generation import (
+        FormatReport,
+        GenerateRobotSpheresForModel,
+        WriteRobotSpheresYaml,
+    )
+
+    generated = GenerateRobotSpheresForModel(
+        args.model, max_excess=args.max_excess,
+        max_spheres_per_geometry=args.max_spheres_per_geometry)
+    command = (f"drake-safety spheres {args.model} --out {args.out} "
+               f"--max-excess {args.max_excess:g}")
+    if args.max_spheres_per_geometry != _DEFAULT_MAX_SPHERES:
+        command += f" --max-spheres-per-geometry {args.max_spheres_per_geometry}"
+    path = WriteRobotSpheresYaml(generated, args.out, command)
+    for line in FormatReport(generated):
+        print(line)
+    print(f"wrote {path}")
+    return 0
+
+
+_DEFAULT_MAX_SPHERES = 64  # sphere_generation.DEFAULT_MAX_SPHERES_PER_GEOMETRY (lazy import)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="drake-safety",
@@ -48,6 +72,18 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument("--quick", action="store_true", help="fewer repetitions")
     bench.add_argument("--out", help="also write the results to this JSON file")
     bench.set_defaults(func=_cmd_bench)
+
+    spheres = sub.add_parser(
+        "spheres", help="generate a robot's sphere sets from its collision geometry")
+    spheres.add_argument("model", help="a model file or package://drake_safety/... URL "
+                         "(a floating root body is welded to the world)")
+    spheres.add_argument("--out", required=True, help="the .spheres.yaml file to write")
+    spheres.add_argument("--max-excess", type=float, default=0.02, metavar="METRES",
+                         help="largest distance of a sphere point from the geometry "
+                              "(default 0.02 m)")
+    spheres.add_argument("--max-spheres-per-geometry", type=int, default=_DEFAULT_MAX_SPHERES,
+                         metavar="N", help=f"default {_DEFAULT_MAX_SPHERES}")
+    spheres.set_defaults(func=_cmd_spheres)
 
     from drake_safety.cli_run import add_scenario_commands
 

@@ -19,7 +19,7 @@ def test_console_script_help():
     exe = shutil.which("drake-safety") or str(pathlib.Path(sys.executable).parent
                                               / "drake-safety")
     out = subprocess.run([exe, "--help"], capture_output=True, text=True, check=True).stdout
-    for command in ("paper", "run", "diagram", "bench"):
+    for command in ("paper", "run", "diagram", "bench", "spheres"):
         assert command in out
 
 
