@@ -1,5 +1,6 @@
 # Two commands do everything on a fresh machine:
-#   make demo   -> runs the default scenario, writes out/demo/ (playback.html, plots, summary.json)
+#   make demo   -> runs the default scenario (crs_fig7, the paper's experiment), writes out/demo/
+#                  (playback.html, plots, summary.json)
 #   make test   -> runs the test suite (ruff + pytest, notebooks included)
 PYTHON ?= python3
 VENV ?= .venv
@@ -15,7 +16,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/drake-safety run diagrams/planar_clear.yaml --out out/demo
+	$(BIN)/drake-safety run diagrams/crs_fig7.yaml --out out/demo
 
 paper: $(STAMP)
 	$(BIN)/drake-safety paper --out out/paper

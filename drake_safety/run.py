@@ -105,8 +105,9 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
     T = scenario.simulation.duration_s if duration is None else float(duration)
     record = (meshcat is not None) if record is None else record
     if record and meshcat is not None:
+        # A paced run (--meshcat) is watched live: draw while recording. Headless, only record.
         meshcat.StartRecording(frames_per_second=1.0 / scenario.visualization.publish_period,
-                               set_visualizations_while_recording=False)
+                               set_visualizations_while_recording=realtime_rate > 0)
     simulator.Initialize()
     t0 = time.perf_counter()
     simulator.AdvanceTo(T)

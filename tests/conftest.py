@@ -20,3 +20,27 @@ def arm():
     plant.Finalize()
     spheres = LoadRobotSpheres("package://drake_safety/planar_3dof.spheres.yaml")
     return plant, spheres
+
+
+@pytest.fixture(scope="module")
+def runs(request):
+    """``runs(name, safety=True)``: a built-in scenario simulated once per test module.
+
+    Runs without safety last ``NO_SAFETY_DURATION[name]`` of the test module (their contacts
+    happen early; shorter runs keep the suite fast); runs with safety, the scenario's own.
+    """
+    from drake_safety.run import SimulateScenario
+    from drake_safety.scenario import LoadScenario
+
+    no_safety_duration = request.module.NO_SAFETY_DURATION
+    cache = {}
+
+    def get(name, safety=True):
+        key = (name, safety)
+        if key not in cache:
+            scenario = LoadScenario(name, overrides=[] if safety else ["safety.enabled=false"])
+            cache[key] = SimulateScenario(
+                scenario, duration=None if safety else no_safety_duration[name])
+        return cache[key]
+
+    return get

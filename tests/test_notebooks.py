@@ -25,7 +25,7 @@ NOTEBOOKS = sorted(NOTEBOOKS_DIR.glob("*.ipynb"))
 KERNEL_NAME = "drake-safety-test"
 DURATION_S = "2.0"
 #: Notebooks that must have a code cell tagged "summary".
-WITH_SUMMARY = {"01_planar_safety.ipynb"}
+WITH_SUMMARY = {"01_planar_safety.ipynb", "02_crs_experiment.ipynb"}
 
 
 @pytest.fixture

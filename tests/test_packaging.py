@@ -43,7 +43,7 @@ def test_wheel_ships_models_and_scenarios(tmp_path):
     for name in ("drake_safety/models/planar_3dof.sdf", "drake_safety/models/package.xml",
                  "drake_safety/models/planar_3dof.spheres.yaml",
                  "drake_safety/models/crs_a460.sdf", "drake_safety/models/crs_a460.spheres.yaml",
-                 "drake_safety/models/table.sdf",
+                 "drake_safety/models/table.sdf", "drake_safety/models/pedestal.sdf",
                  "drake_safety/diagrams/planar_clear.yaml",
                  "drake_safety/diagrams/planar_pass.yaml",
                  "drake_safety/diagrams/planar_blocked.yaml"):

@@ -12,28 +12,12 @@ import pytest
 
 from drake_safety.bodies.robot_spheres import LoadRobotSpheres
 from drake_safety.danger_evaluation import DangerEvaluation
-from drake_safety.run import SUMMARY_KEYS, SimulateScenario, WriteRunOutputs
+from drake_safety.run import SUMMARY_KEYS, WriteRunOutputs
 from drake_safety.scenario import LoadScenario
 from drake_safety.systems.safety_planner import Mode
 
 #: Without safety the contacts happen early: shorter runs keep the suite fast.
 NO_SAFETY_DURATION = {"planar_clear": 4.0, "planar_pass": 3.0, "planar_blocked": 4.0}
-
-
-@pytest.fixture(scope="module")
-def runs():
-    cache = {}
-
-    def get(name, safety=True):
-        key = (name, safety)
-        if key not in cache:
-            overrides = [] if safety else ["safety.enabled=false"]
-            scenario = LoadScenario(name, overrides=overrides)
-            cache[key] = SimulateScenario(
-                scenario, duration=None if safety else NO_SAFETY_DURATION[name])
-        return cache[key]
-
-    return get
 
 
 def test_clear_with_safety_clears_both_obstacles(runs):

@@ -20,8 +20,8 @@ class DangerEvaluator(LeafSystem):
     smallest critical-point distance as perceived; 1e3 m with no obstacles), and per obstacle
     id 0..num_obstacles-1: ``obstacle_danger_index`` (the largest DI over the links' critical
     points on that obstacle; 0 when it is not seen) and ``obstacle_region`` (the ISO/TS 15066
-    body-region code of that worst point, -1 for none), so a log says which part of which
-    person was in danger."""
+    body-region code of that worst point; -1 while that DI is 0 or the obstacle is no
+    person), so a log says which part of which person was in danger."""
 
     def __init__(self, evaluation: DangerEvaluation, num_obstacles: int = 1):
         super().__init__()
@@ -66,7 +66,7 @@ class DangerEvaluator(LeafSystem):
         region = np.full(self._k, -1.0)
         for row in np.flatnonzero((report.obstacle >= 0) & (report.obstacle < self._k)):
             k = report.obstacle[row]
-            if region[k] < -0.5 or report.di[row] > di[k]:
+            if report.di[row] > di[k]:  # no danger, no region: -1 while DI = 0
                 di[k], region[k] = report.di[row], report.region[row]
         return di, region
 

@@ -1,0 +1,120 @@
+"""The paper's experiment and the CRS A460 scenarios end to end, through summary.json and the log.
+
+Each scenario is simulated once per module and shared by the tests; without safety the
+contacts happen within the first seconds, so those runs are shorter.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from drake_safety.diagram import ControllerPlant
+from drake_safety.scenario import LoadScenario
+from drake_safety.systems.safety_planner import Mode
+
+NO_SAFETY_DURATION = {"crs_fig7": 4.0, "crs_two_people": 4.0, "crs_singularity": 4.0}
+
+
+def _evasion(log):
+    """Indices of the first evasive stretch (mode EVASIVE)."""
+    evasive = np.flatnonzero(log["mode"][:, 0].round() == Mode.EVASIVE)
+    assert evasive.size, "the safety system never evaded"
+    gaps = np.flatnonzero(np.diff(evasive) > 1)
+    end = evasive[gaps[0]] if gaps.size else evasive[-1]
+    return evasive[0], end
+
+
+def test_fig7_the_arm_moves_up_and_away_from_the_person(runs):
+    r = runs("crs_fig7")
+    s, log = r.summary, r.log
+    assert not s["collision"] and s["min_distance_m"] > 0.2
+    assert s["obstacle_names"] == ["operator"] and s["closest_person"] == "operator"
+    assert s["closest_body_region"] in ("hand", "forearm")  # he reaches with his hands
+    start, end = _evasion(log)
+    ee = log["ee_position"]
+    # The tool rises over the evasion (paper: "the robot moves upwards")...
+    assert ee[start:end + 1, 2].max() - ee[start, 2] >= 0.05
+    assert ee[end, 2] > ee[start, 2]
+    # ...and away from him: its horizontal distance from his pelvis grows.
+    person = log["human_positions"][:, :2]
+    horizontal = np.linalg.norm(ee[:, :2] - person, axis=1)
+    assert horizontal[end] > horizontal[start] + 0.3
+    # He lowers his hands and steps back: the arm replans and completes its task.
+    assert s["goal_reached"] and s["replan_requests"] >= 1
+    assert s["joint_limits_respected"] and s["max_effort_fraction"] <= 1.0
+
+
+def test_fig7_without_safety_touches_his_hands(runs):
+    s = runs("crs_fig7", safety=False).summary
+    assert s["collision"]
+    assert s["closest_body_region"] in ("hand", "forearm", "upper_arm")
+
+
+def test_two_people_opposing_forces_no_collision_no_oscillation(runs):
+    r = runs("crs_two_people")
+    s, log = r.summary, r.log
+    assert s["obstacle_names"] == ["left_person", "right_person"]
+    assert not s["collision"] and s["min_distance_m"] > 0.2
+    # Both people push the waist (joint 1) in opposite directions at the same time (eq 8):
+    # while evasive, points of both people are above the activation level together.
+    start, end = _evasion(log)
+    both = (log["obstacle_di"][start:end, :2] > LoadScenario("crs_two_people").safety
+            .threshold).all(axis=1)
+    assert both.any()
+    # No sustained oscillation: the waist's velocity changes sign at most a few times, and
+    # the arm comes to rest while they stand there (t = 4-6 s).
+    t, v = log["t"], log["measured_state"][:, 6:]
+    still = (t > 4.0) & (t < 6.0)
+    assert (np.diff(np.sign(v[still, 0][np.abs(v[still, 0]) > 1e-3])) != 0).sum() <= 2
+    assert np.abs(v[(t > 5.0) & (t < 6.0)]).max() < 0.2
+
+
+def test_two_people_without_safety_collide(runs):
+    assert runs("crs_two_people", safety=False).summary["collision"]
+
+
+def test_singularity_finite_everywhere(runs):
+    r = runs("crs_singularity")
+    s, log = r.summary, r.log
+    for key, value in log.items():
+        assert np.isfinite(value).all(), key
+    assert not s["collision"] and s["max_effort_fraction"] <= 1.0 and s["joint_limits_respected"]
+    # The arm crosses the stretched elbow (q3 = 0) and the wrist singularity (q5 = 0) while
+    # the safety system drives it.
+    q, mode = log["measured_state"][:, :6], log["mode"][:, 0].round()
+    near = (np.abs(q[:, 2]) < 0.05) & (np.abs(q[:, 4]) < 0.05)
+    assert (near & (mode == Mode.EVASIVE)).any()
+    # Effective inertias and forces stay finite at the singular configuration itself.
+    station = r.diagram.GetSubsystemByName("station")
+    evaluation = station.GetSubsystemByName("measured_danger")._evaluation
+    k = int(np.argmax(near & (mode == Mode.EVASIVE)))
+    humans = station.GetSubsystemByName("human_bodies")
+    report = evaluation.evaluate(q[k], log["measured_state"][k, 6:],
+                                 humans.true_spheres_at(float(log["t"][k])))
+    assert len(report) and np.isfinite(report.effective_mass).all()
+    assert np.isfinite(report.di).all() and np.isfinite(log["virtual_forces"]).all()
+
+
+def test_singularity_without_safety_collides(runs):
+    assert runs("crs_singularity", safety=False).summary["collision"]
+
+
+def test_walkby_completes_the_task(runs):
+    r = runs("crs_walkby")
+    s, log = r.summary, r.log
+    assert not s["collision"] and s["goal_reached"]
+    # He walks at about 1.2 m/s (his pelvis, between the speed ramps).
+    t, p = log["t"], log["human_positions"]
+    speed = np.linalg.norm(np.gradient(p[:, :2], t, axis=0), axis=1)
+    assert speed.max() == pytest.approx(1.2, abs=0.02)
+
+
+def test_crs_diagram_uses_the_controller_plant_for_control(runs):
+    r = runs("crs_walkby")
+    station = r.diagram.GetSubsystemByName("station")
+    world = station.GetSubsystemByName("plant")
+    controller = ControllerPlant(station)
+    assert world.HasModelInstanceNamed("table") and not controller.HasModelInstanceNamed("table")
+    assert controller.num_positions() == world.num_positions() == 6
+    assert r.log["measured_state"].shape[1] == 12 and r.log["ee_position"].shape[1] == 3
