@@ -181,6 +181,7 @@ class DangerEvaluation:
         self._sphere_rows = [np.flatnonzero(robot_spheres.link_of_sphere == k)
                              for k in range(len(self.bodies))]
         self._p_WS = np.zeros((robot_spheres.num_spheres, 3))
+        self._X_WB = np.zeros((len(self.bodies), 3, 4))  # [R_WB | p_WB] per body
         self._region_weight = region_weight_table(region_weights)
         self._weighted = bool((self._region_weight != 1.0).any())
 
@@ -194,11 +195,12 @@ class DangerEvaluation:
         return self._world_centres().copy()
 
     def _world_centres(self) -> np.ndarray:
+        """p_WS = R_WB p_BS + p_WB for every sphere: one pose per body, one batched product."""
         for k, body in enumerate(self.bodies):
-            X_WB = self.plant.EvalBodyPoseInWorld(self._context, body)
-            rows = self._sphere_rows[k]
-            self._p_WS[rows] = (X_WB.rotation().matrix() @ self.spheres.p_BS[rows].T).T \
-                + X_WB.translation()
+            self._X_WB[k] = self.plant.EvalBodyPoseInWorld(self._context, body).GetAsMatrix34()
+        X = self._X_WB[self.spheres.link_of_sphere]
+        np.einsum("nij,nj->ni", X[:, :, :3], self.spheres.p_BS, out=self._p_WS)
+        self._p_WS += X[:, :, 3]
         return self._p_WS
 
     def mass_matrix(self, q) -> np.ndarray:

@@ -7,22 +7,27 @@ can be built, inspected, partly swapped and simulated.
 The simulated world ("plant": the arm plus the scenario's model directives) and the
 controllers' own model of the arm (``controller_plant``, world.py) are separate plants: gravity
 compensation, the PID sizing check, the danger evaluations and the safety planner use the
-controller plant; only the simulation and the ground-truth clearance use the world.
+controller plant; only the simulation uses the world (and, after the run, the ground-truth
+clearance of clearance.py, which is computed from the logs rather than by a 1 kHz system).
 
-    HumanBodies --poses--> SceneGraph --> MeshcatVisualizer
+    HumanBodies --poses (only with Meshcat)--> SceneGraph --> MeshcatVisualizer
          | true spheres --> SpherePerception --perceived--+--> DangerEvaluator "planned_danger"
          |                                                +--> DangerEvaluator "measured_danger"
-         +--> ClearanceMonitor (ground truth)             +--> SafetyPlanner
+         |                                                +--> SafetyPlanner
     TaskPlanner --planned next [q; v]--> planned_danger      --commanded [q; v]--> PidController
-    MultibodyPlant --measured [q; v]--> measured_danger, SafetyPlanner, PID, GravityCompensation
-    PID + GravityCompensation --> EffortLimiter --> plant actuation
+    MultibodyPlant --measured [q; v]--> measured_danger, SafetyPlanner, PID, gravity compensation
+    PID + gravity compensation (InverseDynamics) --> Adder --> Saturation --> plant actuation
+
+Everything after the safety planner is Drake's C++ (PidController, InverseDynamics in
+gravity-compensation mode, Adder, Saturation): the 1 kHz Python work is the danger evaluations
+and the safety planner only. NaN cannot reach the plant through it: the commanded state is the
+safety planner's (clamped, never NaN) and the measured state is the plant's own.
 
 Exported output ports: measured_state, commanded_state, planned_state, mode, virtual_forces,
 status, replan_request, plan_id, max_di_measured, max_di_planned, obstacle_di (per obstacle, at
 the measured state), obstacle_region (body region of each obstacle's worst point),
-min_perceived_distance,
-true_distances, human_positions, effort, perceived_spheres, true_spheres, measured_report,
-commanded_report, query_object.
+min_perceived_distance, human_positions, effort, perceived_spheres, true_spheres,
+measured_report, commanded_report, query_object.
 """
 
 from __future__ import annotations
@@ -30,20 +35,17 @@ from __future__ import annotations
 import numpy as np
 from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
-from pydrake.systems.controllers import PidController
+from pydrake.systems.controllers import InverseDynamics, PidController
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import ConstantVectorSource
+from pydrake.systems.primitives import Adder, ConstantVectorSource, Saturation
 
 from drake_safety.bodies.robot_spheres import LoadRobotSpheres, RobotSpheres
 from drake_safety.core.virtual_force import VirtualForceParams
 from drake_safety.danger_evaluation import DangerEvaluation
 from drake_safety.scenario import Scenario, ScenarioError, ScenarioSource, ValidateScenario
-from drake_safety.systems.clearance_monitor import ClearanceMonitor
 from drake_safety.systems.danger_evaluator import DangerEvaluator
-from drake_safety.systems.effort_limiter import EffortLimiter
-from drake_safety.systems.gravity_compensation import GravityCompensation
 from drake_safety.systems.human_bodies import HumanBodies
-from drake_safety.systems.safety_planner import SafetyPlanner
+from drake_safety.systems.safety_planner import Mode, SafetyPlanner
 from drake_safety.systems.safety_visualizer import SafetyVisualizer
 from drake_safety.systems.sphere_perception import SpherePerception
 from drake_safety.systems.task_planner import TaskPlanner
@@ -186,16 +188,22 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
         system.set_name(name)
         return builder.AddSystem(system)
 
-    humans = add(HumanBodies(scenario.humans, scene_graph, people=scenario.people),
-                 "human_bodies")
-    builder.Connect(humans.geometry_pose_output,
-                    scene_graph.get_source_pose_port(humans.source_id()))
+    # People and obstacles are geometry only where something draws or renders them: SceneGraph
+    # evaluates every source's poses on every plant step, which a headless run need not pay.
+    humans = add(HumanBodies(scenario.humans, scene_graph if meshcat is not None else None,
+                             people=scenario.people), "human_bodies")
+    if humans.source_id() is not None:
+        builder.Connect(humans.geometry_pose_output,
+                        scene_graph.get_source_pose_port(humans.source_id()))
     perception = add(SpherePerception(scenario.perception), "perception")
     builder.Connect(humans.true_spheres_output, perception.true_spheres_input)
 
     task = add(TaskPlanner(scenario.task.times, scenario.task.waypoints, control_period=dt,
                            replan_speed=scenario.task.replan_speed_rad_s), "task_planner")
-    planned = add(DangerEvaluator(evaluation(), humans.num_bodies), "planned_danger")
+    # The look-ahead is only needed while the plan drives the arm.
+    planned = add(DangerEvaluator(evaluation(), humans.num_bodies,
+                                  active_modes=(Mode.NOMINAL,)),
+                  "planned_danger")
     measured = add(DangerEvaluator(evaluation(), humans.num_bodies), "measured_danger")
     forces = VirtualForceParams(
         km=sf.km, damping=sf.damping, extra_damping=sf.extra_damping,
@@ -208,18 +216,21 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
         blocked_time=sf.blocked_time_s,
         stale_timeout=scenario.perception.stale_timeout_s, enabled=sf.enabled),
         "safety_planner")
-    # Ground truth: the world's own arm (not the controller's model of it).
-    clearance = add(ClearanceMonitor(evaluation(plant, arm), humans.num_bodies),
-                    "clearance_monitor")
 
     c = scenario.controller
     pid = add(PidController(kp, ki, kd), "pid")
-    gravity = add(GravityCompensation(controller_plant), "gravity_compensation")
-    limiter = add(EffortLimiter(effort), "effort_limiter")
+    # InverseDynamics keeps a pointer to controller_plant; the DangerEvaluations (Python
+    # objects the diagram's DangerEvaluators own) keep the plant alive as long as the diagram.
+    gravity = add(InverseDynamics(controller_plant,
+                                  InverseDynamics.InverseDynamicsMode.kGravityCompensation),
+                  "gravity_compensation")
+    torques = add(Adder(2, n), "torque_sum")
+    limiter = add(Saturation(-effort, effort), "effort_limiter")
 
     state = plant.get_state_output_port(arm)
     perceived = perception.perceived_spheres_output
     builder.Connect(task.planned_next_state_output, planned.state_input)
+    builder.Connect(safety.mode_output, planned.mode_input)
     builder.Connect(perceived, planned.obstacles_input)
     builder.Connect(state, measured.state_input)
     builder.Connect(perceived, measured.obstacles_input)
@@ -232,18 +243,17 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
     builder.Connect(planned.report_output, safety.planned_report_input)
     builder.Connect(measured.report_output, safety.measured_report_input)
     builder.Connect(perceived, safety.obstacles_input)
-    builder.Connect(state, clearance.state_input)
-    builder.Connect(humans.true_spheres_output, clearance.true_spheres_input)
     builder.Connect(state, pid.get_input_port_estimated_state())
     builder.Connect(safety.commanded_state_output, pid.get_input_port_desired_state())
-    builder.Connect(pid.get_output_port_control(), limiter.feedback_input)
-    builder.Connect(state, gravity.state_input)
+    builder.Connect(pid.get_output_port_control(), torques.get_input_port(0))
+    builder.Connect(state, gravity.get_input_port_estimated_state())
     if c.gravity_compensation:
-        builder.Connect(gravity.torque_output, limiter.feedforward_input)
+        builder.Connect(gravity.get_output_port_generalized_force(), torques.get_input_port(1))
     else:
         zero = add(ConstantVectorSource(np.zeros(n)), "no_feedforward")
-        builder.Connect(zero.get_output_port(), limiter.feedforward_input)
-    builder.Connect(limiter.effort_output, plant.get_actuation_input_port(arm))
+        builder.Connect(zero.get_output_port(), torques.get_input_port(1))
+    builder.Connect(torques.get_output_port(), limiter.get_input_port())
+    builder.Connect(limiter.get_output_port(), plant.get_actuation_input_port(arm))
 
     if meshcat is not None:
         MeshcatVisualizer.AddToBuilder(
@@ -276,9 +286,8 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
         "obstacle_di": measured.obstacle_danger_output,
         "obstacle_region": measured.obstacle_region_output,
         "min_perceived_distance": measured.min_distance_output,
-        "true_distances": clearance.distances_output,
         "human_positions": humans.positions_output,
-        "effort": limiter.effort_output,
+        "effort": limiter.get_output_port(),
         "perceived_spheres": perceived,
         "true_spheres": humans.true_spheres_output,
         "measured_report": measured.report_output,
@@ -294,5 +303,5 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
 
 def ControllerPlant(diagram: Diagram) -> MultibodyPlant:
     """The controllers' own plant of the arm inside a ``MakeSafetyDiagram`` diagram."""
-    return diagram.GetSubsystemByName("gravity_compensation").plant
+    return diagram.GetSubsystemByName("measured_danger").evaluation.plant
 

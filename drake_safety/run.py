@@ -23,6 +23,7 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
+from drake_safety.clearance import GroundTruth
 from drake_safety.diagram import JointLimits, MakeSafetyDiagram
 from drake_safety.scenario import Scenario
 from drake_safety.systems.safety_planner import Mode
@@ -31,11 +32,12 @@ from drake_safety.systems.safety_planner import Mode
 LOGGED_PORTS = (
     "measured_state", "commanded_state", "planned_state", "mode", "virtual_forces", "status",
     "max_di_measured", "max_di_planned", "obstacle_di", "obstacle_region",
-    "min_perceived_distance", "true_distances", "human_positions", "effort", "plan_id",
+    "min_perceived_distance", "effort", "plan_id",
 )
 
-#: Signals computed from the logs after the run (not logged by a 1 kHz system).
-DERIVED_SIGNALS = ("ee_position",)
+#: Signals computed from the logs after the run, at every logged tick (clearance.py), rather
+#: than by a system inside the 1 kHz loop.
+DERIVED_SIGNALS = ("true_distances", "human_positions", "ee_position")
 
 #: summary.json keys and their meaning (also in the README).
 SUMMARY_KEYS = {
@@ -122,9 +124,25 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
         log["t"] = data.sample_times().copy()
         log[name] = data.data().T.copy()
     plant = station.GetSubsystemByName("plant")
+    truth = GroundTruthOf(station, scenario)
+    log["true_distances"] = truth.distances(log["t"], log["measured_state"])
+    log["human_positions"] = truth.positions(log["t"])
     log["ee_position"] = ToolPositions(station, scenario, log["measured_state"])
-    summary = Summarize(scenario, log, plant, wall, T, station)
+    summary = Summarize(scenario, log, plant, wall, T, station,
+                        truth.closest_contact(log["t"], log["measured_state"],
+                                              log["true_distances"]))
     return RunResult(scenario, summary, log, diagram, meshcat)
+
+
+def GroundTruthOf(station, scenario: Scenario) -> GroundTruth:
+    """The post-run judge (clearance.py) of a ``MakeSafetyDiagram`` station."""
+    from drake_safety.world import ArmModelName
+
+    plant = station.GetSubsystemByName("plant")
+    arm = plant.GetModelInstanceByName(
+        ArmModelName(scenario.robot.model_url, scenario.robot.model_name))
+    spheres = station.GetSubsystemByName("measured_danger").evaluation.spheres
+    return GroundTruth(plant, arm, spheres, station.GetSubsystemByName("human_bodies"))
 
 
 def ToolFrame(plant, scenario: Scenario, spheres_body_names):
@@ -146,7 +164,7 @@ def ToolPositions(station, scenario: Scenario, measured_state) -> np.ndarray:
     """(T, 3) world position of the tool frame's origin at every logged state (after the run,
     from the world plant's kinematics: ground truth, not the controller's model)."""
     plant = station.GetSubsystemByName("plant")
-    spheres = station.GetSubsystemByName("clearance_monitor").evaluation.spheres
+    spheres = station.GetSubsystemByName("measured_danger").evaluation.spheres
     frame = ToolFrame(plant, scenario, spheres.body_names)
     context = plant.CreateDefaultContext()
     nq = plant.num_positions()
@@ -160,35 +178,14 @@ def ToolPositions(station, scenario: Scenario, measured_state) -> np.ndarray:
     return out
 
 
-def ClosestContact(station, log: dict):
-    """(obstacle name, region name) of the ground-truth minimum distance over the run, by
-    recomputing the sphere distances at the logged time of the minimum; (None, None) without
-    obstacles."""
-    from drake_safety.bodies.body_regions import region_name
-    from drake_safety.core.spheres import pairwise_distances
-
-    humans = station.GetSubsystemByName("human_bodies")
-    if humans.num_bodies == 0:
-        return None, None
-    k = int(np.argmin(log["true_distances"][:, : humans.num_bodies].min(axis=1)))
-    evaluation = station.GetSubsystemByName("clearance_monitor").evaluation
-    q = log["measured_state"][k, : evaluation.nq]
-    truth = humans.true_spheres_at(float(log["t"][k]))
-    if len(truth) == 0 or not np.isfinite(q).all():
-        return None, None
-    d = pairwise_distances(evaluation.robot_sphere_centres(q), evaluation.spheres.radii,
-                           truth.p_WC, truth.radii).min(axis=0)
-    i = int(np.argmin(d))
-    return humans.body_names[int(truth.obstacle_ids[i])], region_name(truth.regions[i])
-
-
 def _finite_or_none(x):
     return None if isinstance(x, float) and not math.isfinite(x) else x
 
 
 def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: float,
-              station) -> dict:
-    """The summary.json dict (keys in SUMMARY_KEYS) from the logs."""
+              station, closest=(None, None)) -> dict:
+    """The summary.json dict (keys in SUMMARY_KEYS) from the logs; ``closest`` is the
+    (obstacle, region) of the smallest ground-truth distance (GroundTruth.closest_contact)."""
     from drake_safety.bodies.body_regions import region_name
 
     names = list(station.GetSubsystemByName("human_bodies").body_names)
@@ -206,7 +203,6 @@ def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: 
     final_speed = float(np.abs(v[-1]).max())
     lower, upper, _, effort_limit = JointLimits(plant)
     final_di = float(log["max_di_measured"][-1, 0])
-    closest = ClosestContact(station, log)
     obstacle_di = log["obstacle_di"][:, : max(len(names), 1)]
     k_worst, worst_obstacle = np.unravel_index(int(np.argmax(obstacle_di)), obstacle_di.shape)
     worst_di = float(obstacle_di[k_worst, worst_obstacle]) if names else 0.0

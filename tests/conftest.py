@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import json
+import pathlib
+
 import pytest
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
@@ -22,25 +25,41 @@ def arm():
     return plant, spheres
 
 
+#: What every built-in scenario gave when it was last deliberately changed
+#: (tests/regenerate_reference_summaries.py writes it; the scenario tests compare with it).
+REFERENCE_SUMMARIES = json.loads(
+    (pathlib.Path(__file__).resolve().parent / "data" / "reference_summaries.json").read_text())
+
+
 @pytest.fixture(scope="module")
-def runs(request):
+def runs():
     """``runs(name, safety=True)``: a built-in scenario simulated once per test module.
 
-    Runs without safety last ``NO_SAFETY_DURATION[name]`` of the test module (their contacts
-    happen early; shorter runs keep the suite fast); runs with safety, the scenario's own.
+    With safety it runs for the scenario's own duration; without, for the reference's shorter
+    ``no_safety_duration_s`` (the contacts happen early; shorter runs keep the suite fast).
     """
     from drake_safety.run import SimulateScenario
     from drake_safety.scenario import LoadScenario
 
-    no_safety_duration = request.module.NO_SAFETY_DURATION
     cache = {}
 
     def get(name, safety=True):
         key = (name, safety)
         if key not in cache:
             scenario = LoadScenario(name, overrides=[] if safety else ["safety.enabled=false"])
-            cache[key] = SimulateScenario(
-                scenario, duration=None if safety else no_safety_duration[name])
+            duration = None if safety else REFERENCE_SUMMARIES[name]["no_safety_duration_s"]
+            cache[key] = SimulateScenario(scenario, duration=duration)
         return cache[key]
 
     return get
+
+
+def assert_reproduces_reference(summary: dict, name: str, safety: bool) -> None:
+    """The run's summary matches the stored reference: collision, onsets, goal, replans and
+    faults exactly, the minimum distance to 1 mm."""
+    reference = REFERENCE_SUMMARIES[name]["safety" if safety else "no_safety"]
+    for key, expected in reference.items():
+        if key == "min_distance_m":
+            assert summary[key] == pytest.approx(expected, abs=1e-3), (name, key)
+        else:
+            assert summary[key] == expected, (name, safety, key)

@@ -8,12 +8,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import assert_reproduces_reference
 
 from drake_safety.diagram import ControllerPlant
 from drake_safety.scenario import LoadScenario
 from drake_safety.systems.safety_planner import Mode
-
-NO_SAFETY_DURATION = {"crs_fig7": 4.0, "crs_two_people": 4.0, "crs_singularity": 4.0}
 
 
 def _evasion(log):
@@ -118,3 +117,10 @@ def test_crs_diagram_uses_the_controller_plant_for_control(runs):
     assert world.HasModelInstanceNamed("table") and not controller.HasModelInstanceNamed("table")
     assert controller.num_positions() == world.num_positions() == 6
     assert r.log["measured_state"].shape[1] == 12 and r.log["ee_position"].shape[1] == 3
+
+
+@pytest.mark.parametrize("name", ['crs_fig7', 'crs_two_people', 'crs_singularity', 'crs_walkby'])
+@pytest.mark.parametrize("safety", [True, False])
+def test_reproduces_the_reference_summary(runs, name, safety):
+    """No behaviour change: the stored reference (tests/data/reference_summaries.json)."""
+    assert_reproduces_reference(runs(name, safety=safety).summary, name, safety)

@@ -8,12 +8,12 @@ from drake_safety.diagram import MakeSafetyDiagram
 from drake_safety.scenario import LoadScenario, ScenarioError
 
 SUBSYSTEMS = {"plant", "scene_graph", "human_bodies", "perception", "task_planner",
-              "planned_danger", "measured_danger", "safety_planner", "clearance_monitor", "pid",
-              "gravity_compensation", "effort_limiter"}
+              "planned_danger", "measured_danger", "safety_planner", "pid",
+              "gravity_compensation", "torque_sum", "effort_limiter"}
 EXPORTS = {"measured_state", "commanded_state", "planned_state", "mode", "virtual_forces",
            "status", "replan_request", "plan_id", "max_di_measured", "max_di_planned",
            "obstacle_di", "obstacle_region",
-           "min_perceived_distance", "true_distances", "human_positions", "effort",
+           "min_perceived_distance", "human_positions", "effort",
            "perceived_spheres", "true_spheres", "measured_report", "commanded_report",
            "query_object"}
 

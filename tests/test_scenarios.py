@@ -9,15 +9,13 @@ import json
 
 import numpy as np
 import pytest
+from conftest import assert_reproduces_reference
 
 from drake_safety.bodies.robot_spheres import LoadRobotSpheres
 from drake_safety.danger_evaluation import DangerEvaluation
 from drake_safety.run import SUMMARY_KEYS, WriteRunOutputs
 from drake_safety.scenario import LoadScenario
 from drake_safety.systems.safety_planner import Mode
-
-#: Without safety the contacts happen early: shorter runs keep the suite fast.
-NO_SAFETY_DURATION = {"planar_clear": 4.0, "planar_pass": 3.0, "planar_blocked": 4.0}
 
 
 def test_clear_with_safety_clears_both_obstacles(runs):
@@ -149,3 +147,10 @@ def test_tool_position_is_logged_and_the_closest_obstacle_named(runs):
     assert s["max_danger_obstacle"] == s["obstacle_names"][0]
     assert s["max_danger_body_region"] == "none"
     assert log["obstacle_di"].max() == pytest.approx(s["max_danger_index"])
+
+
+@pytest.mark.parametrize("name", ['planar_clear', 'planar_pass', 'planar_blocked'])
+@pytest.mark.parametrize("safety", [True, False])
+def test_reproduces_the_reference_summary(runs, name, safety):
+    """No behaviour change: the stored reference (tests/data/reference_summaries.json)."""
+    assert_reproduces_reference(runs(name, safety=safety).summary, name, safety)

@@ -1,7 +1,11 @@
 """DangerEvaluator: robot state + perceived SphereSet -> DangerReport (eqs 1-6 per critical point).
 
 A thin system around ``DangerEvaluation``. The diagram uses two: one on the measured state and
-one on the task planner's proposed next state (the paper's trigger looks at both).
+one on the task planner's proposed next state (the paper's trigger looks at both). The planned
+one is only needed while the plan drives the arm (NOMINAL): given ``active_modes``, the system
+reads the safety planner's mode and, in any other mode, reports no critical points instead of
+evaluating (the planner checks the planned state's validity itself), which saves a full
+evaluation per tick while evasive, holding or stopped.
 """
 
 from __future__ import annotations
@@ -23,7 +27,15 @@ class DangerEvaluator(LeafSystem):
     body-region code of that worst point; -1 while that DI is 0 or the obstacle is no
     person), so a log says which part of which person was in danger."""
 
-    def __init__(self, evaluation: DangerEvaluation, num_obstacles: int = 1):
+    def __init__(self, evaluation: DangerEvaluation, num_obstacles: int = 1,
+                 active_modes: tuple[int, ...] | None = None):
+        """Args:
+            evaluation: the DangerEvaluation to run (this system's own instance).
+            num_obstacles: obstacle ids 0..num_obstacles-1 get per-obstacle outputs.
+            active_modes: None: evaluate on every call. Otherwise declare an input port
+                ``mode`` (the safety planner's, 1) and evaluate only while its value is one
+                of these; other modes give an empty, valid report (max DI 0).
+        """
         super().__init__()
         self._evaluation = evaluation
         n = evaluation.nv
@@ -31,6 +43,9 @@ class DangerEvaluator(LeafSystem):
         self.state_input = self.DeclareVectorInputPort("state", evaluation.nq + n)
         self.obstacles_input = self.DeclareAbstractInputPort(
             "obstacles", AbstractValue.Make(SphereSet.empty()))
+        self._active_modes = None if active_modes is None else frozenset(map(int, active_modes))
+        self.mode_input = (None if active_modes is None
+                           else self.DeclareVectorInputPort("mode", 1))
         self.report_output = self.DeclareAbstractOutputPort(
             "report", lambda: AbstractValue.Make(DangerReport.empty(n)), self._calc_report,
             prerequisites_of_calc={self.all_input_ports_ticket(), self.time_ticket()})
@@ -48,7 +63,17 @@ class DangerEvaluator(LeafSystem):
             "obstacle_region", self._k, self._calc_obstacle_region,
             prerequisites_of_calc={self.report_output.cache_entry().ticket()})
 
+    @property
+    def evaluation(self) -> DangerEvaluation:
+        """The evaluation this system wraps (its plant, spheres and parameters)."""
+        return self._evaluation
+
     def _calc_report(self, context, output):
+        if self._active_modes is not None and \
+                int(round(self.mode_input.Eval(context)[0])) not in self._active_modes:
+            output.set_value(DangerReport.empty(self._evaluation.nv, context.get_time(),
+                                                self._evaluation.link_names))
+            return
         x = self.state_input.Eval(context)
         obstacles = self.obstacles_input.Eval(context)
         output.set_value(self._evaluation.evaluate(x[: self._nq], x[self._nq:], obstacles,

@@ -120,13 +120,16 @@ class HumanBodies(LeafSystem):
         obstacle_regions: per obstacle, the sorted region codes of its spheres.
     """
 
-    def __init__(self, humans: list[HumanBodyConfig], scene_graph: SceneGraph, people=(),
-                 source_name: str = "human_bodies"):
+    def __init__(self, humans: list[HumanBodyConfig], scene_graph: SceneGraph | None,
+                 people=(), source_name: str = "human_bodies"):
         """Registers the obstacles with ``scene_graph``.
 
         Args:
             humans: the plain bodies; body i gets obstacle id i. May be empty.
-            scene_graph: the SceneGraph to register with (before its context is created).
+            scene_graph: the SceneGraph to register with (before its context is created), or
+                None for no geometry at all: a headless run wants that, as SceneGraph
+                evaluates every source's poses on every plant step. The ``geometry_pose``
+                port then holds no frames and must not be connected.
             people: ``person.PersonConfig`` list; person k gets obstacle id len(humans) + k.
             source_name: the geometry source's name (unique per SceneGraph).
 
@@ -170,35 +173,42 @@ class HumanBodies(LeafSystem):
             np.unique(self.sphere_regions[self.sphere_obstacle_ids == i])
             for i in range(len(self.body_names))]
 
-        self._source_id = scene_graph.RegisterSource(source_name)
+        self._source_id = None
         self.frame_ids = []
         self.geometry_ids = []
-        for i, h in enumerate(self._humans):
-            frame_id = scene_graph.RegisterFrame(self._source_id, GeometryFrame(h.name))
-            shape, X_BG = _shape_and_pose(h)
-            geometry_id = scene_graph.RegisterGeometry(
-                self._source_id, frame_id, GeometryInstance(X_BG, shape, f"{h.name}_visual"))
-            _roles(scene_graph, self._source_id, geometry_id, h.rgba, i)
-            self.frame_ids.append(frame_id)
-            self.geometry_ids.append(geometry_id)
-        self.obstacle_frame_ids = [[f] for f in self.frame_ids]
-        self.obstacle_geometry_ids = [[g] for g in self.geometry_ids]
-        for k, (cfg, model) in enumerate(zip(people, self.person_models, strict=True)):
-            frames = [scene_graph.RegisterFrame(self._source_id,
-                                                GeometryFrame(f"{cfg.name}/{part}"))
-                      for part in PART_NAMES]
-            geometries = []
-            for s, shape in enumerate(model.segment_shapes):
-                drake_shape = (Sphere(shape.radius) if shape.kind == "sphere"
-                               else Capsule(shape.radius, shape.length))
-                X_FG = RigidTransform(RotationMatrix(model.R_FG[s]), model.p_FG[s])
+        self.obstacle_frame_ids = [[] for _ in self.body_names]
+        self.obstacle_geometry_ids = [[] for _ in self.body_names]
+        if scene_graph is not None:  # headless runs register nothing (see Args)
+            self._source_id = scene_graph.RegisterSource(source_name)
+            self.frame_ids = []
+            self.geometry_ids = []
+            for i, h in enumerate(self._humans):
+                frame_id = scene_graph.RegisterFrame(self._source_id, GeometryFrame(h.name))
+                shape, X_BG = _shape_and_pose(h)
                 geometry_id = scene_graph.RegisterGeometry(
-                    self._source_id, frames[model.segment_part[s]],
-                    GeometryInstance(X_FG, drake_shape, f"{cfg.name}/{shape.name}"))
-                _roles(scene_graph, self._source_id, geometry_id, cfg.rgba, num_plain + k)
-                geometries.append(geometry_id)
-            self.obstacle_frame_ids.append(frames)
-            self.obstacle_geometry_ids.append(geometries)
+                    self._source_id, frame_id,
+                    GeometryInstance(X_BG, shape, f"{h.name}_visual"))
+                _roles(scene_graph, self._source_id, geometry_id, h.rgba, i)
+                self.frame_ids.append(frame_id)
+                self.geometry_ids.append(geometry_id)
+            self.obstacle_frame_ids = [[f] for f in self.frame_ids]
+            self.obstacle_geometry_ids = [[g] for g in self.geometry_ids]
+            for k, (cfg, model) in enumerate(zip(people, self.person_models, strict=True)):
+                frames = [scene_graph.RegisterFrame(self._source_id,
+                                                    GeometryFrame(f"{cfg.name}/{part}"))
+                          for part in PART_NAMES]
+                geometries = []
+                for s, shape in enumerate(model.segment_shapes):
+                    drake_shape = (Sphere(shape.radius) if shape.kind == "sphere"
+                                   else Capsule(shape.radius, shape.length))
+                    X_FG = RigidTransform(RotationMatrix(model.R_FG[s]), model.p_FG[s])
+                    geometry_id = scene_graph.RegisterGeometry(
+                        self._source_id, frames[model.segment_part[s]],
+                        GeometryInstance(X_FG, drake_shape, f"{cfg.name}/{shape.name}"))
+                    _roles(scene_graph, self._source_id, geometry_id, cfg.rgba, num_plain + k)
+                    geometries.append(geometry_id)
+                self.obstacle_frame_ids.append(frames)
+                self.obstacle_geometry_ids.append(geometries)
 
         time_only = {self.time_ticket()}
         # Everything at the context time, computed once per time for all three ports.
@@ -219,7 +229,7 @@ class HumanBodies(LeafSystem):
             prerequisites_of_calc=time_only)
 
     def source_id(self):
-        """The SceneGraph ``SourceId`` of this geometry source."""
+        """The SceneGraph ``SourceId`` of this geometry source (None without geometry)."""
         return self._source_id
 
     @property
@@ -284,9 +294,11 @@ class HumanBodies(LeafSystem):
         return self._snapshot_at(t).spheres
 
     def _calc_geometry_pose(self, context, output):
-        snapshot = self._snapshot_cache.Eval(context)
         poses = output.get_mutable_value()
         poses.clear()
+        if self._source_id is None:  # no geometry registered
+            return
+        snapshot = self._snapshot_cache.Eval(context)
         for frame_id, p in zip(self.frame_ids, snapshot.positions, strict=False):
             poses.set_value(frame_id, RigidTransform(p))
         num_plain = len(self._humans)
