@@ -16,6 +16,7 @@ import dataclasses
 import json
 import math
 import pathlib
+import sys
 import time
 
 import numpy as np
@@ -112,6 +113,8 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
                                set_visualizations_while_recording=realtime_rate > 0)
     simulator.Initialize()
     t0 = time.perf_counter()
+    if realtime_rate > 0:
+        simulator.set_monitor(RealTimeWatch(realtime_rate, t0))
     simulator.AdvanceTo(T)
     wall = time.perf_counter() - t0
     if record and meshcat is not None:
@@ -132,6 +135,35 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
                         truth.closest_contact(log["t"], log["measured_state"],
                                               log["true_distances"]))
     return RunResult(scenario, summary, log, diagram, meshcat)
+
+
+class RealTimeWatch:
+    """A Simulator monitor for a paced (watched) run: says once, on stderr, when the simulation
+    falls behind the wall clock (below 90 % of ``realtime_rate`` after the first second), and
+    how far. It looks at the clock every ``every`` steps only, so it costs next to nothing."""
+
+    def __init__(self, realtime_rate: float, wall_start: float, every: int = 250,
+                 stream=None):
+        self.rate = float(realtime_rate)
+        self.start = wall_start
+        self.every = every
+        self.stream = stream if stream is not None else sys.stderr
+        self.warned = False
+        self._calls = 0
+
+    def __call__(self, root_context):
+        from pydrake.systems.framework import EventStatus
+
+        self._calls += 1
+        if not self.warned and self._calls % self.every == 0:
+            wall = time.perf_counter() - self.start
+            t = root_context.get_time()
+            if wall > 1.0 and t / wall < 0.9 * self.rate:
+                print(f"drake-safety: the simulation cannot keep up with real time: it runs "
+                      f"at {t / wall:.2f}x real time (asked for {self.rate:g}x); the live "
+                      "view lags, the results are unaffected", file=self.stream, flush=True)
+                self.warned = True
+        return EventStatus.Succeeded()
 
 
 def GroundTruthOf(station, scenario: Scenario) -> GroundTruth:

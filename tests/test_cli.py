@@ -96,3 +96,41 @@ def test_bench_runs_and_reports_ratios(capsys):
               results["danger_evaluation"]["fraction_of_1khz_tick"],
               results["diagram"]["wall_time_ratio_on_over_off"]]
     assert all(np.isfinite(r) and r > 0 for r in ratios)
+
+
+def test_a_watched_run_says_when_it_cannot_keep_up():
+    """RealTimeWatch (the --meshcat run's monitor) warns once when the simulation lags."""
+    import io
+    import time
+
+    from drake_safety.run import RealTimeWatch
+
+    class _Context:
+        def __init__(self, t):
+            self.t = t
+
+        def get_time(self):
+            return self.t
+
+    stream = io.StringIO()
+    # 2 s of wall time have passed but only 0.5 s were simulated: 0.25x real time.
+    watch = RealTimeWatch(1.0, time.perf_counter() - 2.0, every=1, stream=stream)
+    watch(_Context(0.5))
+    watch(_Context(0.6))
+    assert stream.getvalue().count("cannot keep up") == 1 and "0.25x" in stream.getvalue()
+    keeping_up = io.StringIO()
+    watch = RealTimeWatch(1.0, time.perf_counter() - 2.0, every=1, stream=keeping_up)
+    watch(_Context(2.0))
+    assert keeping_up.getvalue() == ""
+
+
+def test_a_paced_run_keeps_to_the_wall_clock():
+    import time
+
+    from drake_safety.run import SimulateScenario
+    from drake_safety.scenario import LoadScenario
+
+    t0 = time.perf_counter()
+    result = SimulateScenario(LoadScenario("planar_pass"), duration=0.3, realtime_rate=1.0)
+    assert time.perf_counter() - t0 >= 0.3  # paced: never faster than the wall clock
+    assert result.summary["duration_s"] == 0.3
