@@ -21,13 +21,18 @@ def _cmd_paper(args) -> int:
 
 
 def _cmd_bench(args) -> int:
-    from drake_safety.bench import run_benchmarks
+    from drake_safety.bench import format_table, run_benchmarks
 
     results = run_benchmarks(quick=args.quick)
-    print(json.dumps(results, indent=2))
+    for line in format_table(results):
+        print(line)
     if args.out:
-        with open(args.out, "w") as f:
-            json.dump(results, f, indent=2)
+        import pathlib
+
+        out = pathlib.Path(args.out)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_text(json.dumps(results, indent=2) + "\n")
+        print(f"wrote {out}")
     return 0
 
 
@@ -68,9 +73,12 @@ def build_parser() -> argparse.ArgumentParser:
     paper.add_argument("--km", type=float, default=25.0, help="virtual-force gain Km [N]")
     paper.set_defaults(func=_cmd_paper)
 
-    bench = sub.add_parser("bench", help="timings, reported as ratios measured in one run")
-    bench.add_argument("--quick", action="store_true", help="fewer repetitions")
-    bench.add_argument("--out", help="also write the results to this JSON file")
+    bench = sub.add_parser(
+        "bench", help="timings: the safety tick, the closed loop, scaling, distances, startup "
+        "(prints a table)")
+    bench.add_argument("--quick", action="store_true",
+                       help="shorter simulations and fewer repetitions (a smoke test)")
+    bench.add_argument("--out", metavar="FILE.json", help="also write the results as JSON")
     bench.set_defaults(func=_cmd_bench)
 
     spheres = sub.add_parser(

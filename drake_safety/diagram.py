@@ -40,6 +40,7 @@ from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Adder, ConstantVectorSource, Saturation
 
 from drake_safety.bodies.robot_spheres import LoadRobotSpheres, RobotSpheres
+from drake_safety.core import kernels
 from drake_safety.core.virtual_force import VirtualForceParams
 from drake_safety.danger_evaluation import DangerEvaluation
 from drake_safety.scenario import Scenario, ScenarioError, ScenarioSource, ValidateScenario
@@ -142,6 +143,7 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
     Raises:
         ScenarioError: the scenario does not fit the model (joint count, limits).
     """
+    kernels.warm_up()  # compile or load the 1 kHz kernels now, never inside a control tick
     builder = DiagramBuilder()
     where = ScenarioSource(scenario)
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, scenario.simulation.time_step)

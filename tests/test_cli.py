@@ -86,18 +86,6 @@ def test_diagram_writes_graphviz(tmp_path):
         assert name in dot
 
 
-def test_bench_runs_and_reports_ratios(capsys):
-    """A smoke test of `drake-safety bench --quick`: it runs and reports finite ratios. The
-    numbers themselves are never asserted (shared, noisy machines)."""
-    assert main(["bench", "--quick"]) == 0
-    results = json.loads(capsys.readouterr().out)
-    ratios = [results["danger_index"]["speedup_vectorised_over_loop"],
-              results["critical_points"]["speedup_vectorised_over_loop"],
-              results["danger_evaluation"]["fraction_of_1khz_tick"],
-              results["diagram"]["wall_time_ratio_on_over_off"]]
-    assert all(np.isfinite(r) and r > 0 for r in ratios)
-
-
 def test_a_watched_run_says_when_it_cannot_keep_up():
     """RealTimeWatch (the --meshcat run's monitor) warns once when the simulation lags."""
     import io

@@ -22,6 +22,10 @@ DEFAULT_EFFECTIVE_MASS_CAP_KG = 100.0
 def effective_masses(J_p, M, u, cap: float = DEFAULT_EFFECTIVE_MASS_CAP_KG) -> np.ndarray:
     """Vectorised effective masses.
 
+    A compiled kernel (``kernels.effective_masses``: one Cholesky factorisation of M, then a
+    triangular solve per point) for a symmetric positive-definite M; anything else (and
+    inputs of unexpected shapes) takes the general NumPy solve, as before.
+
     Args:
         J_p: (K, 3, n) translational Jacobians, one per point.
         M: (n, n) symmetric positive-definite mass matrix.
@@ -40,10 +44,34 @@ def effective_masses(J_p, M, u, cap: float = DEFAULT_EFFECTIVE_MASS_CAP_KG) -> n
     u = u.reshape(-1, 3)
     if J_p.shape[0] == 0:
         return np.zeros(0)
+    M = np.asarray(M, float)
+    k, n = J_p.shape[0], J_p.shape[-1]
+    if J_p.shape == (k, 3, n) and M.shape == (n, n) and u.shape[0] == k:
+        out, ok = _kernels().effective_masses(np.ascontiguousarray(J_p), np.ascontiguousarray(M),
+                                              np.ascontiguousarray(u), float(cap))
+        if ok:
+            return out
+    return effective_masses_numpy(J_p, M, u, cap)
+
+
+def effective_masses_numpy(J_p, M, u, cap: float = DEFAULT_EFFECTIVE_MASS_CAP_KG) -> np.ndarray:
+    """``effective_masses`` by a general NumPy solve: J_p (K, 3, n), M (n, n), u (K, 3)."""
     w = np.einsum("kij,ki->kj", J_p, u)  # (K, n) = J^T u
     Minv_w = np.linalg.solve(np.asarray(M, float), w.T).T
     denom = np.einsum("kj,kj->k", w, Minv_w)
     return 1.0 / np.maximum(denom, 1.0 / cap)
+
+
+_KERNELS = []
+
+
+def _kernels():
+    """drake_safety.core.kernels, imported (numba compiles or loads) at the first use."""
+    if not _KERNELS:
+        from drake_safety.core import kernels
+
+        _KERNELS.append(kernels)
+    return _KERNELS[0]
 
 
 def effective_mass(J_p, M, u, cap: float = DEFAULT_EFFECTIVE_MASS_CAP_KG) -> float:

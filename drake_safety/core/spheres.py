@@ -1,6 +1,7 @@
 """Sets of spheres and the critical-point search (paper section II.C, "set of spheres").
 
-Pure NumPy, vectorised over sphere pairs: no Python loop touches a pair.
+The search is a compiled kernel (kernels.py); find_critical_points_numpy is its NumPy
+reference, vectorised over sphere pairs.
 
 Conventions (DESIGN.md): a critical point exists for each (robot link, obstacle) pair; it is the
 closest pair (robot sphere on that link, obstacle sphere), with
@@ -165,12 +166,58 @@ def find_critical_points(
 ) -> CriticalPoints:
     """The closest (robot sphere, obstacle sphere) pair for every (link, obstacle) pair.
 
+    Smallest d first; ties go to the smallest flat index i_r * N_h + i_h. Runs a compiled
+    kernel (``kernels.critical_points``) whose results are bit-identical to
+    ``find_critical_points_numpy``; the first call compiles or loads it (0.1-2 s) unless
+    ``kernels.warm_up()`` ran before.
+
     Args:
         p_WR: (N_r, 3) robot sphere centres in the world [m].
         r_R: (N_r,) robot sphere radii [m].
         link_of_sphere: (N_r,) link index of each robot sphere.
         obstacles: the perceived obstacle spheres.
     """
+    p_WR = np.ascontiguousarray(p_WR, dtype=np.float64).reshape(-1, 3)
+    r_R = np.ascontiguousarray(r_R, dtype=np.float64).reshape(-1)
+    link_of_sphere = np.ascontiguousarray(link_of_sphere, dtype=np.int64).reshape(-1)
+    n_r, n_h = p_WR.shape[0], len(obstacles)
+    if n_r == 0 or n_h == 0:
+        return _no_critical_points()
+    if r_R.shape[0] != n_r or link_of_sphere.shape[0] != n_r:
+        raise ValueError(f"find_critical_points: {n_r} robot centres, {r_R.shape[0]} radii, "
+                         f"{link_of_sphere.shape[0]} link indices")
+    ints, floats = _kernels().critical_points(
+        p_WR, r_R, link_of_sphere, obstacles.p_WC, obstacles.radii, obstacles.v_WC,
+        obstacles.obstacle_ids, COINCIDENT_CENTRES_M, *_FALLBACK_U_XYZ)
+    m = ints.shape[1]
+    xyz = floats[m:].reshape(4, m, 3)
+    return CriticalPoints(ints[0], ints[1], ints[2], ints[3], floats[:m],
+                          xyz[0], xyz[1], xyz[2], xyz[3])
+
+
+_FALLBACK_U_XYZ = tuple(float(x) for x in _FALLBACK_U)
+_KERNELS = []
+
+
+def _kernels():
+    """drake_safety.core.kernels, imported (numba compiles or loads) at the first use."""
+    if not _KERNELS:
+        from drake_safety.core import kernels
+
+        _KERNELS.append(kernels)
+    return _KERNELS[0]
+
+
+def _no_critical_points() -> CriticalPoints:
+    z = np.zeros(0, np.int64)
+    z3 = np.zeros((0, 3))
+    return CriticalPoints(z, z, z, z, np.zeros(0), z3, z3, z3, z3)
+
+
+def find_critical_points_numpy(
+    p_WR, r_R, link_of_sphere, obstacles: SphereSet
+) -> CriticalPoints:
+    """``find_critical_points`` in dense NumPy: the reference for the kernel (tests, bench)."""
     p_WR = np.asarray(p_WR, float).reshape(-1, 3)
     r_R = np.asarray(r_R, float).reshape(-1)
     link_of_sphere = np.asarray(link_of_sphere, np.int64).reshape(-1)
