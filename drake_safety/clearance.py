@@ -22,6 +22,8 @@ from drake_safety.danger_evaluation import SphereBodies
 
 #: Reported for an obstacle with no spheres at a time [m].
 FAR_AWAY_M = 1e3
+#: Ticks per vectorised block (bounds the (T, N_r, N_h, 3) temporary to ~100 MB).
+_CHUNK = 256
 
 
 class GroundTruth:
@@ -43,6 +45,7 @@ class GroundTruth:
         self._link = np.asarray(robot_spheres.link_of_sphere)
         self._humans = humans
         self._nq = plant.num_positions()
+        self._p0 = np.zeros((robot_spheres.num_spheres, 3))
 
     @property
     def num_obstacles(self) -> int:
@@ -71,17 +74,41 @@ class GroundTruth:
 
     def distances(self, t, measured_state) -> np.ndarray:
         """(T, max(K, 1)) ground-truth minimum distance to each obstacle at every logged tick
-        [m]; ``FAR_AWAY_M`` for an obstacle with no spheres (or a non-finite state)."""
+        [m]; ``FAR_AWAY_M`` for an obstacle with no spheres (or a non-finite state).
+
+        The obstacles' sphere centres come for all ticks at once
+        (``HumanBodies.true_sphere_centres_at_times``); the arm's per tick (its kinematics)."""
         k = self.num_obstacles
+        t = np.asarray(t, float)
         out = np.full((len(t), max(k, 1)), FAR_AWAY_M)
-        if k == 0:
+        if k == 0 or len(t) == 0:
             return out
-        for row, (tk, x) in enumerate(zip(t, measured_state, strict=True)):
-            d, truth = self._pair_distances(x[: self._nq], tk)
-            if d is None:
-                continue
-            per_sphere = d.min(axis=0)
-            np.minimum.at(out[row], truth.obstacle_ids, per_sphere)
+        truth = self._humans.true_spheres_at(float(t[0]))  # radii and ids do not change
+        if len(truth) == 0:
+            return out
+        ids, r_h = truth.obstacle_ids, truth.radii
+        starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])  # spheres grouped by id
+        grouped = (np.diff(np.r_[starts, len(ids)]) > 0).all() and \
+            len(np.unique(ids[starts])) == len(starts)
+        r_r = self._spheres.radii
+        q = measured_state[:, : self._nq]
+        for first in range(0, len(t), _CHUNK):
+            rows = slice(first, min(first + _CHUNK, len(t)))
+            p_h = self._humans.true_sphere_centres_at_times(t[rows])  # (T, N_h, 3)
+            finite = np.isfinite(q[rows]).all(axis=1)
+            p_r = np.stack([self.robot_centres(qk) if ok else np.zeros_like(self._p0)
+                            for qk, ok in zip(q[rows], finite, strict=True)])
+            delta = p_h[:, None, :, :] - p_r[:, :, None, :]  # (T, N_r, N_h, 3)
+            d = np.sqrt(np.einsum("trhk,trhk->trh", delta, delta))
+            per_sphere = (d - r_r[None, :, None] - r_h[None, None, :]).min(axis=1)
+            block = out[rows]
+            if grouped:
+                block[:, ids[starts]] = np.minimum.reduceat(per_sphere, starts, axis=1)
+            else:
+                for j, obstacle in enumerate(ids):
+                    block[:, obstacle] = np.minimum(block[:, obstacle], per_sphere[:, j])
+            block[~finite] = FAR_AWAY_M
+            out[rows] = block
         return out
 
     def closest_contact(self, t, measured_state, distances):
@@ -103,4 +130,4 @@ class GroundTruth:
         k = self.num_obstacles
         if k == 0:
             return np.zeros((len(t), 0))
-        return np.stack([self._humans.body_positions_at(float(tk)).reshape(-1) for tk in t])
+        return self._humans.body_positions_at_times(np.asarray(t, float)).reshape(len(t), -1)

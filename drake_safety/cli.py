@@ -60,6 +60,13 @@ def _cmd_spheres(args) -> int:
 _DEFAULT_MAX_SPHERES = 64  # sphere_generation.DEFAULT_MAX_SPHERES_PER_GEOMETRY (lazy import)
 
 
+def _cmd_profile(args) -> int:
+    from drake_safety.bench import profile_scenario
+
+    profile_scenario(args.scenario, duration=args.duration, top=args.top)
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="drake-safety",
@@ -80,6 +87,13 @@ def build_parser() -> argparse.ArgumentParser:
                        help="shorter simulations and fewer repetitions (a smoke test)")
     bench.add_argument("--out", metavar="FILE.json", help="also write the results as JSON")
     bench.set_defaults(func=_cmd_bench)
+
+    profile = sub.add_parser("profile", help="cProfile of a scenario run (headless), top "
+                             "functions by own time")
+    profile.add_argument("scenario", help="a YAML file or a built-in name")
+    profile.add_argument("--duration", type=float, default=3.0, help="simulated seconds")
+    profile.add_argument("--top", type=int, default=18, help="functions to list")
+    profile.set_defaults(func=_cmd_profile)
 
     spheres = sub.add_parser(
         "spheres", help="generate a robot's sphere sets from its collision geometry")

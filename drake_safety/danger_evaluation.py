@@ -30,9 +30,10 @@ from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
 
 from drake_safety.bodies.body_regions import region_weight_table
 from drake_safety.bodies.robot_spheres import RobotSpheres
-from drake_safety.core.danger import DangerParams, distance_factor, inertia_factor, velocity_factor
+from drake_safety.core import kernels
+from drake_safety.core.danger import MAX_APPROACH_VELOCITY_MPS, DangerParams
 from drake_safety.core.inertia import effective_masses
-from drake_safety.core.spheres import SphereSet, approach_velocity, find_critical_points
+from drake_safety.core.spheres import SphereSet, find_critical_points
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -184,6 +185,16 @@ class DangerEvaluation:
         self._X_WB = np.zeros((len(self.bodies), 3, 4))  # [R_WB | p_WB] per body
         self._region_weight = region_weight_table(region_weights)
         self._weighted = bool((self._region_weight != 1.0).any())
+        p = params
+        #: The DangerParams constants of eqs (1)-(5), in kernels.danger_terms' order.
+        self._factor_constants = (p.d_floor, p.d_max, p.k_d, p.v_min, p.k_v,
+                                  MAX_APPROACH_VELOCITY_MPS, p.i_max)
+        self._unit_weights = np.ones(0)
+
+    def _ones(self, m: int) -> np.ndarray:
+        if self._unit_weights.shape[0] < m:
+            self._unit_weights = np.ones(2 * m)
+        return self._unit_weights[:m]
 
     def set_state(self, q, v) -> None:
         self.plant.SetPositions(self._context, q)
@@ -235,35 +246,32 @@ class DangerEvaluation:
         # p_r = C + r u moves with v_C + w x (r u), and w x (r u) is perpendicular to u, so
         # u^T J_p = u^T J_C: approach velocity, dd/dq and the effective mass along u are the
         # same with J_C, which needs no per-tick change of frame.
-        J = np.zeros((len(cps), 3, self.nv))
+        m = len(cps)
+        J = np.empty((m, 3, self.nv))
         p_BC = self.spheres.p_BS[cps.robot_sphere]
-        for k in set(cps.link.tolist()):  # a few links: rows are grouped by link
-            rows = cps.link == k
-            Jk = self.plant.CalcJacobianTranslationalVelocity(
-                self._context, JacobianWrtVariable.kV, self.frames[k], p_BC[rows].T,
-                self.world, self.world)
-            J[rows] = Jk.reshape(-1, 3, self.nv)
-        v_robot = J @ v
-        with np.errstate(over="ignore", invalid="ignore"):
-            vel = approach_velocity(v_robot, cps.v_obstacle, cps.u)
+        link = cps.link  # sorted: each link's rows are one slice, one Jacobian call each
+        ends = np.append(np.flatnonzero(link[1:] != link[:-1]) + 1, m).tolist()
+        start = 0
+        for end in ends:
+            J[start:end] = self.plant.CalcJacobianTranslationalVelocity(
+                self._context, JacobianWrtVariable.kV, self.frames[link[start]],
+                p_BC[start:end].T, self.world, self.world).reshape(end - start, 3, self.nv)
+            start = end
+        m_u = effective_masses(J, M, cps.u, self.cap)
+        region = obstacles.regions[cps.obstacle_sphere]
+        weight = self._region_weight[region] if self._weighted else self._ones(m)
+        terms = kernels.danger_terms(J, v, cps.v_obstacle, cps.u, cps.distance, m_u, weight,
+                                     *self._factor_constants)
+        vel = terms[:, 0]
         if not np.isfinite(vel).all():  # finite inputs whose velocities overflow
             report = DangerReport.empty(self.nv, time, self.link_names,
                                         ("approach velocity overflows",))
             return (report, M) if with_mass_matrix else report
-        m_u = effective_masses(J, M, cps.u, self.cap)
-        p = self.params
-        f_d = np.asarray(distance_factor(cps.distance, p), float).reshape(-1)
-        f_v = np.asarray(velocity_factor(vel, p), float).reshape(-1)
-        f_i = np.asarray(inertia_factor(m_u, p), float).reshape(-1)
-        region = obstacles.regions[cps.obstacle_sphere]
-        di = f_d * f_v * f_i
-        if self._weighted:
-            di = di * self._region_weight[region]
         report = DangerReport(
-            time=float(time), link=cps.link, obstacle=cps.obstacle, p_robot=cps.p_robot,
+            time=float(time), link=link, obstacle=cps.obstacle, p_robot=cps.p_robot,
             p_obstacle=cps.p_obstacle, u=cps.u, distance=cps.distance,
-            approach_velocity=vel, effective_mass=m_u, f_d=f_d, f_v=f_v, f_i=f_i,
-            di=di, distance_gradient=-np.einsum("ki,kij->kj", cps.u, J),
+            approach_velocity=vel, effective_mass=m_u, f_d=terms[:, 1], f_v=terms[:, 2],
+            f_i=terms[:, 3], di=terms[:, 4], distance_gradient=terms[:, 5:],
             link_names=self.link_names, region=region,
         )
         return (report, M) if with_mass_matrix else report

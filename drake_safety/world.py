@@ -11,7 +11,8 @@ from its controllers:
   or a gripper to the world, study model mismatch (a controller model with other masses) and,
   later, swap the world for real hardware without touching the controllers.
 
-The arm is added as the first directive, ``add_model: {name: ARM, file: robot.model_url}`` with
+The arm is always added as the first directive (with or without other directives, so its
+model instance is always named the same way), ``add_model: {name: ARM, file: robot.model_url}`` with
 ARM = ``robot.model_name`` (default: the file's stem, e.g. ``crs_a460``), so the scenario's own
 directives can weld it (``add_weld: {parent: world, child: crs_a460::base, X_PC: ...}``; Drake's
 directives only resolve names of models that directives added). An arm whose root body is still
@@ -92,6 +93,16 @@ def WeldIfFloating(plant: MultibodyPlant, instance, X_WB: RigidTransform | None 
     return root
 
 
+def _CheckArmFile(url: str) -> None:
+    """A missing arm file is named as such before Drake's parser sees it."""
+    from drake_safety.resources import PACKAGE_URL_PREFIX, resolve_package_url
+
+    if "://" not in url or url.startswith(PACKAGE_URL_PREFIX):
+        path = resolve_package_url(url)
+        if not path.is_file():
+            raise WorldError(f"robot.model_url {url!r} cannot be loaded: no such file ({path})")
+
+
 def ArmModelName(robot_url: str, model_name: str = "") -> str:
     """The arm's model-instance name: ``model_name``, or the stem of ``robot_url``."""
     return model_name or pathlib.PurePosixPath(robot_url.split("://")[-1]).stem
@@ -119,19 +130,18 @@ def AddWorld(plant: MultibodyPlant, robot_url: str, directives, model_name: str 
         WorldError: a model that cannot be loaded, or directives that fail.
     """
     name = ArmModelName(robot_url, model_name)
-    if not directives:
-        arm = AddArmModel(plant, robot_url)
-    else:
-        if not pathlib.Path(robot_url).is_file() and "://" not in robot_url:
-            raise WorldError(f"robot.model_url {robot_url!r} cannot be loaded: no such file")
-        add_arm = ModelDirective(add_model=AddModel(name=name, file=_as_url(robot_url)))
-        try:
-            ProcessModelDirectives(ModelDirectives(directives=[add_arm, *directives]), plant,
-                                   _parser(plant))
-        except (RuntimeError, SystemExit) as e:  # a failed Drake DEMAND arrives as SystemExit
-            raise WorldError(f"directives: {e} (file paths in directives are file:// URLs; "
-                             f"frames are named model::frame; the arm is {name!r})") from None
-        arm = plant.GetModelInstanceByName(name)
+    _CheckArmFile(robot_url)
+    add_arm = ModelDirective(add_model=AddModel(name=name, file=_as_url(robot_url)))
+    try:
+        ProcessModelDirectives(ModelDirectives(directives=[add_arm, *directives]), plant,
+                               _parser(plant))
+    except (RuntimeError, SystemExit) as e:  # a failed Drake DEMAND arrives as SystemExit
+        if not directives:
+            raise WorldError(f"robot.model_url {robot_url!r} cannot be loaded: {e}") from None
+        raise WorldError(f"directives (or robot.model_url): {e} (file paths in directives are "
+                         f"file:// URLs; frames are named model::frame; the arm is {name!r})"
+                         ) from None
+    arm = plant.GetModelInstanceByName(name)
     WeldIfFloating(plant, arm)
     return arm
 

@@ -65,3 +65,9 @@ def test_bench_quick_prints_a_table_and_writes_json(tmp_path, capsys):
                  "crs_two_people", "planar_clear"):
         assert word in printed, word
     assert f"wrote {out}" in printed
+
+
+def test_profile_prints_the_top_functions(capsys):
+    assert main(["profile", "planar_pass", "--duration", "0.2", "--top", "5"]) == 0
+    out = capsys.readouterr().out
+    assert "planar_pass: 0.2 s simulated" in out and "tottime" in out

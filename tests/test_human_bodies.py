@@ -506,3 +506,80 @@ def test_people_validation():
     with pytest.raises(ValueError,
                        match=r"people\[1\] \(visitor\)\.motions\[0\]\.duration must be > 0"):
         HumanBodies([], scene_graph, people=[PEOPLE[0], bad])
+
+
+# ----------------------------------------------------------------------- many times at once
+
+BUSY_PERSON = PersonConfig(name="busy", height=1.8, position=[0.2, -1.0], heading_deg=30.0,
+                           motions=[
+    Move(action="walk", start=0.1, duration=1.2, to=[0.8, -0.4], profile="constant",
+         ramp_s=0.3),
+    Move(action="reach", start=0.5, duration=0.6, target=[1.0, 0.0, 1.2]),
+    Move(action="turn", start=1.5, duration=0.4, face_deg=-120.0),
+    Move(action="lower_hands", start=1.6, duration=0.5),
+])
+STILL = HumanBodyConfig(name="still", radius=0.1, positions=[[0.3, 0.3, 1.0]], times=[0.5])
+
+
+def _all_keyframe_times(bodies):
+    times = [t for m in bodies.motions for t in m.times]
+    return times + [t for m in bodies.person_models for t in m.event_times]
+
+
+def test_time_batch_matches_the_per_time_queries():
+    bodies = HumanBodies(HUMANS + [STILL], None, people=PEOPLE + [BUSY_PERSON])
+    rng = np.random.default_rng(8)
+    times = np.concatenate([rng.uniform(-0.5, 2.5, 300), [-3.0, 50.0],
+                            _all_keyframe_times(bodies)])
+    centres = bodies.true_sphere_centres_at_times(times)
+    positions = bodies.body_positions_at_times(times)
+    assert centres.shape == (len(times), bodies.num_spheres, 3)
+    assert positions.shape == (len(times), bodies.num_bodies, 3)
+    for k, t in enumerate(times):
+        np.testing.assert_allclose(centres[k], bodies.true_spheres_at(t).p_WC, rtol=0,
+                                   atol=1e-12)
+        np.testing.assert_allclose(positions[k], bodies.body_positions_at(t), rtol=0,
+                                   atol=1e-12)
+    assert bodies.true_sphere_centres_at_times([]).shape == (0, bodies.num_spheres, 3)
+    # People only, plain bodies only, nothing at all.
+    for humans, people in (([], PEOPLE), (HUMANS, ()), ([], ())):
+        sub = HumanBodies(humans, None, people=people)
+        np.testing.assert_allclose(sub.true_sphere_centres_at_times(times[:20]),
+                                   np.stack([sub.true_spheres_at(t).p_WC for t in times[:20]]),
+                                   rtol=0, atol=1e-12)
+        assert sub.body_positions_at_times(times[:20]).shape == (20, sub.num_bodies, 3)
+
+
+def test_plain_bodies_per_time_match_their_keyframe_motion():
+    bodies = HumanBodies(HUMANS + [STILL], None)
+    offsets = np.concatenate([body_spheres(h)[0] for h in HUMANS + [STILL]])
+    body = bodies.sphere_obstacle_ids
+    rng = np.random.default_rng(9)
+    for t in np.concatenate([rng.uniform(-0.5, 1.5, 100), _all_keyframe_times(bodies)]):
+        p = np.stack([m.position(t) for m in bodies.motions])
+        v = np.stack([m.velocity(t) for m in bodies.motions])
+        spheres = bodies.true_spheres_at(t)
+        np.testing.assert_allclose(spheres.p_WC, p[body] + offsets, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(spheres.v_WC, v[body], rtol=0, atol=1e-15)
+        np.testing.assert_allclose(bodies.body_positions_at(t), p, rtol=0, atol=1e-15)
+        np.testing.assert_allclose(bodies.body_velocities_at(t), v, rtol=0, atol=1e-15)
+
+
+def test_headless_bodies_skip_the_part_poses_and_agree(with_people):
+    _, _, _, registered = with_people
+    headless = HumanBodies(HUMANS, None, people=PEOPLE)
+    assert headless.source_id() is None
+    for t in (0.0, 0.3, 0.45, 0.8, 2.0):
+        a, b = headless._snapshot_at(t), registered._snapshot_at(t)
+        assert a.part_poses == [] and len(b.part_poses) == 2
+        np.testing.assert_array_equal(a.spheres.p_WC, b.spheres.p_WC)
+        np.testing.assert_array_equal(a.spheres.v_WC, b.spheres.v_WC)
+        np.testing.assert_array_equal(a.positions, b.positions)
+        np.testing.assert_array_equal(headless.body_velocities_at(t),
+                                      registered.body_velocities_at(t))
+        for k, cfg in enumerate(PEOPLE):
+            R_WF, p_WF = PersonModel(cfg).part_poses_at(t)
+            np.testing.assert_allclose(b.part_poses[k][0], R_WF, rtol=0, atol=1e-15)
+            np.testing.assert_allclose(b.part_poses[k][1], p_WF, rtol=0, atol=1e-15)
+            v_WR = PersonModel(cfg).evaluate(t, frames=False).v_WR
+            np.testing.assert_array_equal(headless.body_velocities_at(t)[2 + k], v_WR)

@@ -365,3 +365,57 @@ def test_read_only_package_dir_uses_the_user_cache(tmp_path):
 def test_no_writable_cache_dir_still_works(tmp_path):
     assert _child(tmp_path, True) == 0
     assert not (tmp_path / "cache").exists()
+
+
+# ------------------------------------------------------------------------------ danger_terms
+
+
+def _danger_terms_reference(J, v, v_obstacle, u, distance, m_u, weight, p):
+    from drake_safety.core.danger import distance_factor, inertia_factor, velocity_factor
+
+    vel = np.einsum("ki,ki->k", np.einsum("kij,j->ki", J, v) - v_obstacle, u)
+    f_d = distance_factor(distance, p)
+    f_v = velocity_factor(vel, p)
+    f_i = inertia_factor(m_u, p)
+    return vel, f_d, f_v, f_i, f_d * f_v * f_i * weight, -np.einsum("ki,kij->kj", u, J)
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_danger_terms_equal_eqs_1_to_6(seed):
+    from drake_safety.core.danger import MAX_APPROACH_VELOCITY_MPS, TABLE1, TABLE2
+
+    rng = np.random.default_rng(seed)
+    p = TABLE1 if seed % 2 else TABLE2
+    k, n = int(rng.integers(1, 20)), int(rng.integers(1, 8))
+    J = rng.normal(size=(k, 3, n))
+    v = rng.normal(size=n) * 2
+    u = rng.normal(size=(k, 3))
+    u /= np.linalg.norm(u, axis=1)[:, None]
+    v_obstacle = rng.normal(size=(k, 3))
+    # distances across every branch of eq (1): penetration (floor), inside, beyond D_max
+    distance = rng.uniform(-0.1, 1.2 * p.d_max, k)
+    distance[0] = -0.05
+    m_u = rng.uniform(0.1, 5.0, k)
+    weight = rng.choice([1.0, 2.0, 0.5], k)
+    out = kernels.danger_terms(J, v, v_obstacle, u, distance, m_u, weight, p.d_floor,
+                               p.d_max, p.k_d, p.v_min, p.k_v, MAX_APPROACH_VELOCITY_MPS,
+                               p.i_max)
+    expected = _danger_terms_reference(J, v, v_obstacle, u, distance, m_u, weight, p)
+    for column, reference in zip(range(5), expected[:5], strict=True):
+        np.testing.assert_allclose(out[:, column], reference, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(out[:, 5:], expected[5], rtol=1e-12, atol=1e-14)
+    assert (out[distance > p.d_max, 1] == 0).all()
+    assert (out[out[:, 0] < p.v_min, 2] == 0).all()
+
+
+def test_danger_terms_clip_the_approach_velocity():
+    from drake_safety.core.danger import TABLE1
+
+    p = TABLE1
+    J = np.zeros((1, 3, 1))
+    J[0, 0, 0] = 1.0
+    args = (np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), np.array([0.5]), np.ones(1),
+            np.ones(1), p.d_floor, p.d_max, p.k_d, p.v_min, p.k_v, 10.0, p.i_max)
+    fast = kernels.danger_terms(J, np.array([1e9]), *args)
+    at_clip = kernels.danger_terms(J, np.array([10.0]), *args)
+    assert fast[0, 2] == at_clip[0, 2] == pytest.approx(p.k_v * (10.0 - p.v_min) ** 2)

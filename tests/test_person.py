@@ -455,3 +455,92 @@ def test_joint_trajectory_holds_between_segments():
         np.testing.assert_allclose(traj(t)[0], q, atol=1e-12)
     with pytest.raises(ValueError, match="overlapping"):
         JointTrajectory([0.0], [((0,), 0.0, 2.0, (1.0,), 0.0), ((0,), 1.0, 1.0, (2.0,), 0.0)])
+
+
+# ----------------------------------------------------------------------- many times at once
+
+#: Every kind of move, an arm moving during a walk, both profiles, a turn.
+BUSY = [
+    Move(action="reach", start=0.2, duration=1.3, target=[-1.0, 0.3, 1.6], hand="right"),
+    Move(action="walk", start=0.5, duration=2.0, to=[1.0, 0.5], face_deg=90.0),
+    Move(action="raise_hands", start=2.0, duration=1.0, target=[1.2, 0.9, 1.3], hand="left"),
+    Move(action="step_back", start=3.0, duration=1.0, distance=0.4),
+    Move(action="lower_hands", start=3.5, duration=1.0),
+    Move(action="walk", start=4.5, duration=2.0, to=[0.0, 0.0], profile="constant",
+         ramp_s=0.6),
+    Move(action="turn", start=7.0, duration=0.5, face_deg=30.0),
+]
+
+
+def _batch_times(model, rng, count=300):
+    """Random times over the script, before its first and after its last event, and exactly
+    at every event (every move's start and end)."""
+    events = np.array(model.event_times)
+    return np.concatenate([rng.uniform(events[0] - 1.0, events[-1] + 1.0, count),
+                           [events[0] - 5.0, events[-1] + 100.0], events])
+
+
+@pytest.mark.parametrize("motions, kw", [(BUSY, {}), (MOTIONS, {"height": 1.6}),
+                                         (BUSY[:2], {"heading_deg": -45.0})])
+def test_time_batch_matches_the_per_time_queries(motions, kw):
+    model = _person(motions, **kw)
+    times = _batch_times(model, np.random.default_rng(11))
+    p, v = model.spheres_at_times(times)
+    root = model.root_positions_at_times(times)
+    assert p.shape == v.shape == (len(times), 38, 3) and root.shape == (len(times), 3)
+    for k, t in enumerate(times):
+        p_t, v_t = model.spheres_at(t)
+        np.testing.assert_allclose(p[k], p_t, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(v[k], v_t, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(root[k], model.root_position_at(t), rtol=0, atol=1e-12)
+    # Chunks of the time axis change nothing; no times give empty arrays.
+    small = _person(motions, **kw)
+    small.TIME_CHUNK = 7
+    np.testing.assert_allclose(small.spheres_at_times(times)[0], p, rtol=0, atol=1e-15)
+    p0, v0 = model.spheres_at_times([])
+    assert p0.shape == v0.shape == (0, 38, 3)
+    assert model.root_positions_at_times(np.zeros(0)).shape == (0, 3)
+
+
+def test_joint_trajectory_time_batch_and_scalar_forms_agree():
+    traj = PersonModel(PersonConfig(motions=BUSY))._traj
+    times = _batch_times(PersonModel(PersonConfig(motions=BUSY)), np.random.default_rng(4))
+    q, qd = traj.at_times(times)
+    q01, qd01 = traj.at_times(times, slice(0, 2))
+    for k, t in enumerate(times):
+        q_t, qd_t = traj(t)
+        row, q_list, qd_list = traj.at(t)
+        assert row == traj.row(t)
+        np.testing.assert_array_equal(q_list, q_t)
+        np.testing.assert_array_equal(qd_list, qd_t)
+        np.testing.assert_allclose(q[k], q_t, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(qd[k], qd_t, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(q01[k], q[k, :2])
+        np.testing.assert_array_equal(qd01[k], qd[k, :2])
+        moving = traj.row_moving[row]
+        held = [c for c in range(12) if c not in moving]
+        np.testing.assert_array_equal(qd_t[held], 0.0)
+
+
+def test_evaluate_returns_fresh_arrays_in_held_intervals():
+    model = _person(BUSY)
+    t_held = 10.0  # after every move: computed once, then reused
+    first = model.evaluate(t_held)
+    expected = [np.array(a, copy=True) for a in first]
+    for a in first:
+        a[...] = np.nan  # the caller owns what it got
+    again = model.evaluate(t_held + 1.0)
+    for a, b in zip(again, expected, strict=True):
+        np.testing.assert_array_equal(a, b)
+    fresh = _person(BUSY).evaluate(t_held + 1.0)
+    for a, b in zip(again, fresh, strict=True):
+        np.testing.assert_array_equal(a, b)
+    # With and without frames: the same spheres and root; the root velocity helper agrees.
+    for t in (0.0, 0.9, 2.5, 5.0, 7.2, 10.0):
+        with_frames, without = model.evaluate(t), model.evaluate(t, frames=False)
+        assert without.R_WF is None and without.p_WF is None
+        assert with_frames.R_WF.shape == (7, 3, 3) and with_frames.p_WF.shape == (7, 3)
+        for a, b in zip(with_frames[:4], without[:4], strict=True):
+            np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(model.root_velocity_at(t), without.v_WR)
+        np.testing.assert_array_equal(model.root_position_at(t), without.p_WR)

@@ -60,6 +60,15 @@ envelops both; the head's visual sphere lies inside the head capsule its two sph
 Sphere centres are affine combinations of skeleton points (``p_PS = Σ_j M_sj p_Pj``), so
 ``v_PS = Σ_j M_sj v_Pj`` exactly.
 
+Evaluation. ``evaluate(t)`` runs in the 1 kHz loop (``HumanBodies``), so everything constant is
+built at construction: the motion's interval table (``JointTrajectory``), the fixed points'
+share of every sphere and one matrix A such that all spheres' [p_WS | v_WS] are ``A @ G`` with
+G (17 × 6) made of the base pose and the 10 moving skeleton points (``_world``): per call a
+scalar skeleton (only the limbs that move in the current interval; a held limb is computed
+once per interval, a fully held interval once altogether) and two small matrix products.
+``spheres_at_times`` / ``root_positions_at_times`` evaluate many times at once (post-run
+analysis), vectorised over the time axis in chunks.
+
 Motion (``PersonMotionConfig``): generalized coordinates q = [x, y, ψ, c, (f, a, φ, θ)_left,
 (f, a, φ, θ)_right], every scripted move a ``person_motion`` time profile in these joint
 coordinates: pelvis floor point (x, y), heading ψ, gait phase c (steps taken; a leg's swing is
@@ -75,6 +84,7 @@ reads the dataclasses' field types at run time.
 
 import dataclasses
 import math
+import struct
 import typing
 from dataclasses import field
 
@@ -380,6 +390,8 @@ class PersonModel:
         self.height = float(cfg.height)
         self._build_skeleton()
         self._traj = self._compile_motions()
+        self._row_blocks = tuple(tuple(bool(coords & moving) for _, coords in self._blocks)
+                                 for moving in self._traj.row_moving)
 
     # ---------------------------------------------------------------------- construction
 
@@ -405,6 +417,7 @@ class PersonModel:
         self.p_P_hip = {"left": np.array([0.0, y_hip, z_hip]),
                         "right": np.array([0.0, -y_hip, z_hip])}
         self.p_P_root = np.array([0.0, 0.0, z_hip])
+        self._z_root = float(z_hip)
         c_head = np.array([0.0, 0.0, H - r["head"]])
         a_head = HEAD_OFFSET * r["head"]
         half_chest = 0.5 * SHOULDER_WIDTH * H - r["upper_arm"] - r["torso"]
@@ -438,18 +451,10 @@ class PersonModel:
             h = self.p_P_hip[side]
             standing[f"knee_{side}"] = h + self.l_thigh * down
             standing[f"ankle_{side}"] = h + (self.l_thigh + self.l_shank) * down
-        # Skeleton points p_Pj in columns 0-2 and their velocities v_Pj in 3-5 of one buffer,
-        # so the spheres' positions and velocities are one product M @ [p | v].
-        self._pts_both = np.zeros((len(self.point_names), 6))
-        self._pts_both[:, :3] = [standing[n] for n in self.point_names]
-        self._pts = self._pts_both[:, :3]
-        self._moving_flat = self._pts_both[len(fixed):].reshape(-1)  # a view: [p, v] per row
+        self._num_fixed = len(fixed)
+        self._p_P_fixed = np.array([fixed[n] for n in fixed])
         self._shoulder_xyz = {k: tuple(v.tolist()) for k, v in self.p_P_shoulder.items()}
         self._hip_xyz = {k: tuple(v.tolist()) for k, v in self.p_P_hip.items()}
-        #: Rows of self._pts holding each part's origin (the torso's origin is P's: row unused).
-        self._part_origin_rows = np.array([0] + [idx[n] for n in (
-            "shoulder_left", "elbow_left", "shoulder_right", "elbow_right", "hip_left",
-            "hip_right")])
 
         # Segments: (name, kind, part, (A, B) skeleton points the spheres lie between, radius
         # key, sphere count, region(s), R_FG, p_FG of the visual geometry in its part frame F).
@@ -529,8 +534,82 @@ class PersonModel:
         self.segment_part = np.array(seg_part, dtype=np.int64)
         self.R_FG = np.array(R_FG)
         self.p_FG = np.array(p_FG)
+        self._build_evaluation_tables(idx)
         for a in (self._M, self.radii, self.regions, self.R_FG, self.p_FG, self.segment_part):
             a.setflags(write=False)
+
+    def _build_evaluation_tables(self, idx):
+        """The constant matrices of ``evaluate`` (see ``_world``).
+
+        A sphere centre is ``p_PS = Σ_j M_sj p_Pj`` over the skeleton points; the fixed
+        points' share is a constant ``C = M_fixed p_fixed``. With the moving points' rows
+        ``X = [p_P, v_P, 0]`` (10 × 7) and the base's 7 × 6 map
+        ``T = [[R^T, ψ̇ (z × R)^T], [0, R^T], [p_WP^T, v_WP^T]]`` (rows: p_P, v_P,
+        homogeneous 1; columns: p_W, v_W), every sphere's [p_WS | v_WS] is one row of
+        ``A @ G``: ``A = [C, 0, 1 | M_moving]`` (N × 17) and ``G = [T; X @ T]`` (17 × 6).
+        The homogeneous column carries the translation with weight exactly 1.
+        """
+        nf = self._num_fixed
+        n = self._M.shape[0]
+        A = np.zeros((n, 7 + len(_MOVING_POINTS)))
+        A[:, 0:3] = self._M[:, :nf] @ self._p_P_fixed
+        A[:, 6] = 1.0
+        A[:, 7:] = self._M[:, nf:]
+        self._A = A
+        # The parts' origins as rows of the same kind: P's origin (torso), the shoulders and
+        # hips (fixed points), the elbows (moving points).
+        A_parts = np.zeros((len(PART_NAMES), A.shape[1]))
+        A_parts[:, 6] = 1.0
+        for row, name in ((1, "shoulder_left"), (3, "shoulder_right"), (5, "hip_left"),
+                          (6, "hip_right")):
+            A_parts[row, 0:3] = self._p_P_fixed[idx[name]]
+        for row, name in ((2, "elbow_left"), (4, "elbow_right")):
+            A_parts[row, 7 + idx[name] - nf] = 1.0
+        self._A_parts = A_parts
+        # Work buffers, one block of memory [X | G] so that one write fills X (the moving
+        # points' rows) and T (the top of G = [T; X @ T]). The write packs the Python floats
+        # straight into the buffer's memory (struct.pack_into: about 2.5 times faster than a
+        # slice assignment from a list); R_PF (7 × 3 × 3) likewise.
+        n_x = 7 * len(_MOVING_POINTS)
+        buf = np.zeros(n_x + 6 * A.shape[1])
+        self._X = buf[:n_x].reshape(-1, 7)
+        self._X_flat = buf[:n_x]
+        self._G = buf[n_x:].reshape(-1, 6)
+        self._G_T = self._G[:7]
+        self._G_X = self._G[7:]
+        self._XT_bytes = memoryview(buf).cast("B")
+        self._pack_XT = struct.Struct(f"{n_x + 42}d").pack_into
+        self._R_PF = np.zeros((len(PART_NAMES), 3, 3))
+        self._R_PF_bytes = memoryview(self._R_PF.reshape(-1)).cast("B")
+        self._pack_R = struct.Struct(f"{self._R_PF.size}d").pack_into
+        for a in (self._A, self._A_parts):
+            a.setflags(write=False)
+        l1, l2, lr = self.l_upper_arm, self.l_forearm, self.l_reach
+        lt, ll = self.l_thigh, self.l_thigh + self.l_shank
+        amp = self.gait_amplitude
+        sl, sr = self._shoulder_xyz["left"], self._shoulder_xyz["right"]
+        hl, hr = self._hip_xyz["left"], self._hip_xyz["right"]
+
+        # The three moving blocks (left arm, right arm, legs), each a function of (q, q̇)
+        # giving its points' rows of X (flat) and its parts' R_PF (flat, row-major).
+        def left(q, qd, frames, cos=math.cos, sin=math.sin):
+            return _arm_points(q[4:8], qd[4:8], sl, l1, l2, lr, cos, sin, frames)
+
+        def right(q, qd, frames, cos=math.cos, sin=math.sin):
+            return _arm_points(q[8:12], qd[8:12], sr, l1, l2, lr, cos, sin, frames)
+
+        def legs(q, qd, frames, cos=math.cos, sin=math.sin):
+            return _leg_points(q[3], qd[3], amp, hl, hr, lt, ll, cos, sin, frames)
+
+        #: (function, the coordinates it depends on) per block; ``_row_blocks`` says per
+        #: trajectory row which blocks move there. A block held over a row is computed once
+        #: per row (``_held_blocks``).
+        self._blocks = ((left, frozenset(range(4, 8))), (right, frozenset(range(8, 12))),
+                        (legs, frozenset((3,))))
+        self._held_blocks: dict[tuple[int, int], tuple] = {}
+        #: Per trajectory row that moves nothing, ``_world``'s result (on first use).
+        self._held_rows: dict[int, tuple] = {}
+        self._batch_tables = None
 
     def _compile_motions(self) -> JointTrajectory:
         """The motions as segments of the 12 coordinates [x, y, ψ, c, arm_left(4), arm_right(4)]."""
@@ -622,100 +701,102 @@ class PersonModel:
         """(q, q̇) at t: q = [x, y, ψ, c, f, a, φ, θ (left), f, a, φ, θ (right)]."""
         return self._traj(t)
 
-    def _skeleton_P(self, t: float, frames: bool):
-        """Fills the moving rows of self._pts_both (p_P, v_P) at t. Returns the base
-        (x, y, ψ, ẋ, ẏ, ψ̇) and, with frames, the parts' R_PF (7, 3, 3) and p_PF (7, 3)."""
-        q, qd = self._traj(t)
-        (x, y, psi, c, *arm_q) = q.tolist()
-        (xd, yd, psid, cd, *arm_qd) = qd.tolist()
-        vals = []  # per moving point: p_P (3), v_P (3)
-        R_parts = [((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))]  # torso: R_PP = I
-        for i, side in enumerate(SIDES):
-            f, a, ph, th = arm_q[4 * i:4 * i + 4]
-            fd, ad, phd, thd = arm_qd[4 * i:4 * i + 4]
-            cf, sf, ca, sa = math.cos(f), math.sin(f), math.cos(a), math.sin(a)
-            cp, sp, ct, st = math.cos(ph), math.sin(ph), math.cos(th), math.sin(th)
-            ux, uy, uz = ca * sf, sa, -ca * cf  # upper arm direction
-            Xx, Xz = cf, sf  # arm frame x (Xy = 0)
-            Yx, Yy, Yz = -sa * sf, ca, sa * cf
-            ox, oy, oz = ad * cf, -fd, ad * sf  # ω_PA = -ḟ y + ȧ X
-            wa, wb, wc = st * cp, st * sp, ct  # w = wa X + wb Y + wc u
-            wx = wa * Xx + wb * Yx + wc * ux
-            wy = wb * Yy + wc * uy
-            wz = wa * Xz + wb * Yz + wc * uz
-            # d/dt in A: (θ̇ (ct cp, ct sp, st) + φ̇ (-st sp, st cp, 0)) in A's (x, y, z = -u).
-            da = thd * ct * cp - phd * st * sp
-            db = thd * ct * sp + phd * st * cp
-            dc = -thd * st  # coefficient on u (= -z component)
-            wdx = oy * wz - oz * wy + da * Xx + db * Yx + dc * ux
-            wdy = oz * wx - ox * wz + db * Yy + dc * uy
-            wdz = ox * wy - oy * wx + da * Xz + db * Yz + dc * uz
-            udx, udy, udz = oy * uz - oz * uy, oz * ux - ox * uz, ox * uy - oy * ux
-            sx, sy, sz = self._shoulder_xyz[side]
-            l1, l2, lr = self.l_upper_arm, self.l_forearm, self.l_reach
-            ex, ey, ez = sx + l1 * ux, sy + l1 * uy, sz + l1 * uz
-            edx, edy, edz = l1 * udx, l1 * udy, l1 * udz
-            vals += [ex, ey, ez, edx, edy, edz,
-                     ex + l2 * wx, ey + l2 * wy, ez + l2 * wz,
-                     edx + l2 * wdx, edy + l2 * wdy, edz + l2 * wdz,
-                     ex + lr * wx, ey + lr * wy, ez + lr * wz,
-                     edx + lr * wdx, edy + lr * wdy, edz + lr * wdz]
+    def _skeleton(self, t: float, frames: bool):
+        """The moving points' rows of X (p_P, v_P, 0; a flat list) at t, q, q̇ (lists) and,
+        with frames, the parts' R_PF as a flat list (7 × 9, row-major; else None)."""
+        r, q, qd = self._traj.at(t)
+        vals = []
+        R = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0] if frames else None  # torso: R_PP = I
+        for b, moving in enumerate(self._row_blocks[r]):
+            if moving:
+                v, Rb = self._blocks[b][0](q, qd, frames)
+            else:  # held over the whole row: computed once
+                held = self._held_blocks.get((r, b))
+                if held is None:
+                    held = self._held_blocks[(r, b)] = self._blocks[b][0](q, qd, True)
+                v, Rb = held
+            vals += v
             if frames:
-                kx, ky, kz = sp * Xx - cp * Yx, -cp * Yy, sp * Xz - cp * Yz  # elbow axis
-                # F = [k, (-w) × k, -w]
-                yx, yy, yz = -(wy * kz - wz * ky), -(wz * kx - wx * kz), -(wx * ky - wy * kx)
-                R_parts.append(((Xx, Yx, -ux), (0.0, Yy, -uy), (Xz, Yz, -uz)))
-                R_parts.append(((kx, yx, -wx), (ky, yy, -wy), (kz, yz, -wz)))
-        lam = self.gait_amplitude * math.sin(math.pi * c)
-        lamd = self.gait_amplitude * math.pi * math.cos(math.pi * c) * cd
-        lt, ll = self.l_thigh, self.l_thigh + self.l_shank
-        for side, sign in (("left", 1.0), ("right", -1.0)):
-            la, lad = sign * lam, sign * lamd
-            cl, sl = math.cos(la), math.sin(la)
-            hx, hy, hz = self._hip_xyz[side]
-            vals += [hx + lt * sl, hy, hz - lt * cl, lt * cl * lad, 0.0, lt * sl * lad,
-                     hx + ll * sl, hy, hz - ll * cl, ll * cl * lad, 0.0, ll * sl * lad]
-            if frames:
-                R_parts.append(((cl, 0.0, -sl), (0.0, 1.0, 0.0), (sl, 0.0, cl)))
-        self._moving_flat[:] = vals
-        base = (x, y, psi, xd, yd, psid)
+                R += Rb
+        return vals, q, qd, R
+
+    def _world(self, t: float, frames: bool, out=None):
+        """[p_WS | v_WS] at t into ``out`` ((N, 6), a new array when None). Returns (out, q, q̇,
+        R_WF, p_WF); the part poses are None unless ``frames``, and read-only arrays shared
+        between calls when nothing moves at t (a time interval where every coordinate is held
+        is computed once)."""
+        r = self._traj.row(t)
+        if not self._traj.row_moving[r]:
+            held = self._held_rows.get(r)
+            if held is None:
+                held = self._held_rows[r] = self._world_moving(t, True)
+                for a in held[0], held[3], held[4]:
+                    a.setflags(write=False)
+            if out is None:
+                out = held[0].copy()
+            else:
+                out[...] = held[0]
+            _, q, qd, R_WF, p_WF = held
+            return (out, q, qd, R_WF, p_WF) if frames else (out, q, qd, None, None)
+        return self._world_moving(t, frames, out)
+
+    def _world_moving(self, t: float, frames: bool, out=None):
+        """``_world`` computed: G = [T; X @ T] at t (``_build_evaluation_tables``) and
+        [p_WS | v_WS] = A @ G."""
+        vals, q, qd, R_PF = self._skeleton(t, frames)
+        x, y, psi = q[0], q[1], q[2]
+        xd, yd, psid = qd[0], qd[1], qd[2]
+        c, s = math.cos(psi), math.sin(psi)
+        vals += (c, s, 0.0, -psid * s, psid * c, 0.0,  # T, after X in the buffer
+                 -s, c, 0.0, -psid * c, -psid * s, 0.0,
+                 0.0, 0.0, 1.0, 0.0, 0.0, 0.0,
+                 0.0, 0.0, 0.0, c, s, 0.0,
+                 0.0, 0.0, 0.0, -s, c, 0.0,
+                 0.0, 0.0, 0.0, 0.0, 0.0, 1.0,
+                 x, y, 0.0, xd, yd, 0.0)
+        self._pack_XT(self._XT_bytes, 0, *vals)
+        G = self._G
+        np.matmul(self._X, self._G_T, out=self._G_X)
+        out = np.matmul(self._A, G, out=out)
         if not frames:
-            return base, None, None
-        R_PF = np.array(R_parts)
-        p_PF = self._pts[self._part_origin_rows]  # (the torso's row: any; set to 0 below)
-        p_PF[0] = 0.0
-        return base, R_PF, p_PF
+            return out, q, qd, None, None
+        R_WP = self._G_T[:3, :3].T
+        self._pack_R(self._R_PF_bytes, 0, *R_PF)
+        R_WF = np.matmul(R_WP, self._R_PF)
+        p_WF = (self._A_parts @ G)[:, :3]
+        return out, q, qd, R_WF, p_WF
 
     def evaluate(self, t: float, frames: bool = True) -> PersonState:
         """Spheres (and, with ``frames``, the rigid parts' poses) at time t [s]."""
-        (x, y, psi, xd, yd, psid), R_PF, p_PF = self._skeleton_P(t, frames)
-        c, s = math.cos(psi), math.sin(psi)
-        R_WP = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        n = self._M.shape[0]
-        # [R p_PS | R v_PS] for every sphere: rows of (M @ [p | v]) read as pairs of 3-vectors.
-        both = ((self._M @ self._pts_both).reshape(2 * n, 3) @ R_WP.T).reshape(n, 6)
-        Rp = both[:, :3]
-        p_WS = Rp + (x, y, 0.0)
-        v_WS = both[:, 3:]  # v_WS = v_WP + ψ̇ z × (R p_PS) + R v_PS
-        v_WS[:, 0] += xd - psid * Rp[:, 1]
-        v_WS[:, 1] += yd + psid * Rp[:, 0]
-        z_root = self.p_P_root[2]
-        p_WR = np.array([x, y, z_root])
-        v_WR = np.array([xd, yd, 0.0])
-        if not frames:
-            return PersonState(p_WS, v_WS, p_WR, v_WR, None, None)
-        R_WF = R_WP @ R_PF
-        p_WF = p_PF @ R_WP.T + (x, y, 0.0)
-        return PersonState(p_WS, v_WS, p_WR, v_WR, R_WF, p_WF)
+        out, q, qd, R_WF, p_WF = self._world(t, frames)
+        if frames and not R_WF.flags.writeable:  # shared by a held interval: the caller's own
+            R_WF, p_WF = R_WF.copy(), p_WF.copy()
+        p_WR = np.array((q[0], q[1], self._z_root))
+        v_WR = np.array((qd[0], qd[1], 0.0))
+        return PersonState(out[:, :3], out[:, 3:], p_WR, v_WR, R_WF, p_WF)
+
+    def evaluate_into(self, t: float, out: np.ndarray, frames: bool = False):
+        """``evaluate`` writing the spheres' [p_WS | v_WS] into ``out`` ((N, 6), e.g. rows of a
+        larger array) instead of new arrays. Returns (p_WR as an (x, y, z) tuple, R_WF, p_WF);
+        the part poses are None unless ``frames``, and may be read-only arrays shared between
+        calls (an interval where nothing moves is computed once)."""
+        _, q, _, R_WF, p_WF = self._world(t, frames, out)
+        return (q[0], q[1], self._z_root), R_WF, p_WF
 
     def spheres_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(p_WS (N, 3) [m], v_WS (N, 3) [m/s]) of the spheres at time t [s]."""
-        state = self.evaluate(t, frames=False)
-        return state.p_WS, state.v_WS
+        out = self._world(t, False)[0]
+        return out[:, :3], out[:, 3:]
 
     def root_position_at(self, t: float) -> np.ndarray:
         """p_WR: the pelvis centre (at hip height above the floor point) [m]."""
-        return self.evaluate(t, frames=False).p_WR
+        _, q, _ = self._traj.at(t)
+        return np.array((q[0], q[1], self._z_root))
+
+    def root_velocity_at(self, t: float) -> np.ndarray:
+        """v_WR: the pelvis centre's velocity [m/s]."""
+        _, _, qd = self._traj.at(t)
+        return np.array((qd[0], qd[1], 0.0))
 
     def part_poses_at(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(R_WF (7, 3, 3), p_WF (7, 3)) of the rigid parts ``PART_NAMES``."""
@@ -731,10 +812,160 @@ class PersonModel:
 
     def points_at(self, t: float) -> np.ndarray:
         """(J, 3) world positions of the skeleton points ``point_names`` [m]."""
-        (x, y, psi, *_), _, _ = self._skeleton_P(t, frames=False)
-        c, s = math.cos(psi), math.sin(psi)
+        vals, q, _, _ = self._skeleton(t, frames=False)
+        self._X_flat[:] = vals
+        c, s = math.cos(q[2]), math.sin(q[2])
         R_WP = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-        return self._pts @ R_WP.T + (x, y, 0.0)
+        p_P = np.concatenate([self._p_P_fixed, self._X[:, :3]])
+        return p_P @ R_WP.T + (q[0], q[1], 0.0)
+
+    # ------------------------------------------------------------------ many times at once
+
+    #: Times per chunk of the time-batch queries (bounds their work arrays to a few MB).
+    TIME_CHUNK = 2048
+
+    def spheres_at_times(self, times) -> tuple[np.ndarray, np.ndarray]:
+        """(p_WS (T, N, 3) [m], v_WS (T, N, 3) [m/s]) at every time of ``times`` (T,) [s]:
+        ``spheres_at`` vectorised over the times (the same values to rounding)."""
+        t = np.asarray(times, dtype=float).reshape(-1)
+        p = np.empty((t.size, self.num_spheres, 3))
+        v = np.empty_like(p)
+        self.spheres_into(t, p, v)
+        return p, v
+
+    def root_positions_at_times(self, times) -> np.ndarray:
+        """(T, 3) the pelvis centre at every time of ``times`` (T,) [s]."""
+        t = np.asarray(times, dtype=float).reshape(-1)
+        out = np.empty((t.size, 3))
+        out[:, :2] = self._traj.at_times(t, slice(0, 2))[0]
+        out[:, 2] = self._z_root
+        return out
+
+    def spheres_into(self, times, p_out, v_out=None) -> None:
+        """Writes the sphere centres (and, unless ``v_out`` is None, velocities) at the
+        times (T,) into ``p_out`` / ``v_out`` ((T, N, 3) arrays or views).
+
+        Per time, the world quantities are linear in a few features: with R = Rz(ψ), the
+        moving points' R p_P (a) and R v_P + ψ̇ z × R p_P (b), and the fixed share C of every
+        sphere (``_build_evaluation_tables``),
+
+            p_WS = R C + Σ_i M_si a_i + p_WP,   v_WS = ψ̇ z × R C + Σ_i M_si b_i + v_WP,
+
+        so each chunk of times is one matrix product per quantity, (T, 37) @ (37, 3N) and
+        (T, 36) @ (36, 3N), whose columns are already in (sphere, component) order.
+        """
+        t = np.asarray(times, dtype=float).reshape(-1)
+        B_p, B_v = self._time_batch_tables()
+        n, k = self.num_spheres, len(_MOVING_POINTS)
+        for lo in range(0, t.size, self.TIME_CHUNK):
+            tc = t[lo:lo + self.TIME_CHUNK]
+            hi = lo + tc.size
+            q, qd = self._traj.at_times(tc)
+            qT, qdT = q.T, qd.T
+            vals = []
+            for fn, _ in self._blocks:
+                vals += fn(qT, qdT, False, np.cos, np.sin)[0]
+            # X[j][:, i]: component j (p: 0-2, v: 3-5) of moving point i over the times.
+            X = np.empty((6 if v_out is not None else 3, tc.size, k))
+            for j in range(X.shape[0]):
+                for i in range(k):
+                    X[j, :, i] = vals[7 * i + j]
+            c, s = np.cos(q[:, 2:3]), np.sin(q[:, 2:3])
+            ax, ay = c * X[0] - s * X[1], s * X[0] + c * X[1]
+            F = np.empty((tc.size, B_p.shape[0]))
+            F[:, 0:1], F[:, 1:2], F[:, 2], F[:, 3:13] = c, s, q[:, 0], ax
+            F[:, 13:14], F[:, 14:15], F[:, 15], F[:, 16:26] = c, s, q[:, 1], ay
+            F[:, 26], F[:, 27:37] = 1.0, X[2]
+            p_out[lo:hi] = (F @ B_p).reshape(tc.size, n, 3)
+            if v_out is None:
+                continue
+            psid = qd[:, 2:3]
+            F = np.empty((tc.size, B_v.shape[0]))
+            F[:, 0:1], F[:, 1:2], F[:, 2] = psid * c, psid * s, qd[:, 0]
+            F[:, 3:13] = c * X[3] - s * X[4] - psid * ay
+            F[:, 13:14], F[:, 14:15], F[:, 15] = F[:, 0:1], F[:, 1:2], qd[:, 1]
+            F[:, 16:26] = s * X[3] + c * X[4] + psid * ax
+            F[:, 26:36] = X[5]
+            v_out[lo:hi] = (F @ B_v).reshape(tc.size, n, 3)
+
+    def _time_batch_tables(self) -> tuple[np.ndarray, np.ndarray]:
+        """The constant right-hand sides B_p (37, 3N), B_v (36, 3N) of ``spheres_into``
+        (column 3 s + j: component j of sphere s); built on first use."""
+        if self._batch_tables is None:
+            n = self.num_spheres
+            m_moving = self._M[:, self._num_fixed:].T  # (10, N)
+            cx, cy, cz = self._A[:, 0], self._A[:, 1], self._A[:, 2]
+            B_p = np.zeros((37, n, 3))
+            # p_x: [c, s, x, a_x]; p_y: [c, s, y, a_y]; p_z: [1, a_z].
+            B_p[0, :, 0], B_p[1, :, 0], B_p[2, :, 0], B_p[3:13, :, 0] = cx, -cy, 1.0, m_moving
+            B_p[13, :, 1], B_p[14, :, 1], B_p[15, :, 1], B_p[16:26, :, 1] = cy, cx, 1.0, m_moving
+            B_p[26, :, 2], B_p[27:37, :, 2] = cz, m_moving
+            B_v = np.zeros((36, n, 3))
+            # v_x: [ψ̇ c, ψ̇ s, ẋ, b_x]; v_y: [ψ̇ c, ψ̇ s, ẏ, b_y]; v_z: [b_z].
+            B_v[0, :, 0], B_v[1, :, 0], B_v[2, :, 0], B_v[3:13, :, 0] = -cy, -cx, 1.0, m_moving
+            B_v[13, :, 1], B_v[14, :, 1], B_v[15, :, 1], B_v[16:26, :, 1] = cx, -cy, 1.0, \
+                m_moving
+            B_v[26:36, :, 2] = m_moving
+            self._batch_tables = (B_p.reshape(37, -1), B_v.reshape(36, -1))
+        return self._batch_tables
+
+
+def _arm_points(q, qd, shoulder, l1, l2, lr, cos, sin, frames):
+    """One arm's elbow, wrist and hand centre in P (``person_motion.arm_frame``): their rows
+    [p_P (3), v_P (3), 0] of the moving-point block as one flat list (21), and with frames its
+    parts' R_PA, R_PF (18, row-major; else None). q, qd: (f, a, φ, θ) and their rates, as
+    floats (cos, sin: math's) or arrays over time (NumPy's)."""
+    f, a, ph, th = q
+    fd, ad, phd, thd = qd
+    cf, sf, ca, sa = cos(f), sin(f), cos(a), sin(a)
+    cp, sp, ct, st = cos(ph), sin(ph), cos(th), sin(th)
+    ux, uy, uz = ca * sf, sa, -ca * cf  # upper arm direction
+    Xx, Xz = cf, sf  # arm frame x (Xy = 0)
+    Yx, Yy, Yz = -sa * sf, ca, sa * cf
+    ox, oy, oz = ad * cf, -fd, ad * sf  # ω_PA = -ḟ y + ȧ X
+    wa, wb, wc = st * cp, st * sp, ct  # w = wa X + wb Y + wc u
+    wx = wa * Xx + wb * Yx + wc * ux
+    wy = wb * Yy + wc * uy
+    wz = wa * Xz + wb * Yz + wc * uz
+    # d/dt in A: (θ̇ (ct cp, ct sp, st) + φ̇ (-st sp, st cp, 0)) in A's (x, y, z = -u).
+    da = thd * ct * cp - phd * st * sp
+    db = thd * ct * sp + phd * st * cp
+    dc = -thd * st  # coefficient on u (= -z component)
+    wdx = oy * wz - oz * wy + da * Xx + db * Yx + dc * ux
+    wdy = oz * wx - ox * wz + db * Yy + dc * uy
+    wdz = ox * wy - oy * wx + da * Xz + db * Yz + dc * uz
+    udx, udy, udz = oy * uz - oz * uy, oz * ux - ox * uz, ox * uy - oy * ux
+    sx, sy, sz = shoulder
+    ex, ey, ez = sx + l1 * ux, sy + l1 * uy, sz + l1 * uz
+    edx, edy, edz = l1 * udx, l1 * udy, l1 * udz
+    points = [ex, ey, ez, edx, edy, edz, 0.0,
+              ex + l2 * wx, ey + l2 * wy, ez + l2 * wz,
+              edx + l2 * wdx, edy + l2 * wdy, edz + l2 * wdz, 0.0,
+              ex + lr * wx, ey + lr * wy, ez + lr * wz,
+              edx + lr * wdx, edy + lr * wdy, edz + lr * wdz, 0.0]
+    if not frames:
+        return points, None
+    kx, ky, kz = sp * Xx - cp * Yx, -cp * Yy, sp * Xz - cp * Yz  # elbow axis
+    # F = [k, (-w) × k, -w]
+    yx, yy, yz = -(wy * kz - wz * ky), -(wz * kx - wx * kz), -(wx * ky - wy * kx)
+    return points, [Xx, Yx, -ux, 0.0, Yy, -uy, Xz, Yz, -uz,
+                    kx, yx, -wx, ky, yy, -wy, kz, yz, -wz]
+
+
+def _leg_points(c, cd, amplitude, hip_left, hip_right, lt, ll, cos, sin, frames):
+    """The knees and ankles in P for gait phase c (rate cd): rows as ``_arm_points`` (28),
+    and with frames R_PL of both legs (18). Floats or arrays, as ``_arm_points``."""
+    lam = amplitude * sin(math.pi * c)
+    lamd = amplitude * math.pi * cos(math.pi * c) * cd
+    points, R = [], []
+    for (hx, hy, hz), sign in ((hip_left, 1.0), (hip_right, -1.0)):
+        la, lad = sign * lam, sign * lamd
+        cl, sl = cos(la), sin(la)
+        points += [hx + lt * sl, hy, hz - lt * cl, lt * cl * lad, 0.0, lt * sl * lad, 0.0,
+                   hx + ll * sl, hy, hz - ll * cl, ll * cl * lad, 0.0, ll * sl * lad, 0.0]
+        if frames:
+            R += [cl, 0.0, -sl, 0.0, 1.0, 0.0, sl, 0.0, cl]
+    return points, (R if frames else None)
 
 
 def _nearest(angle: float, reference: float) -> float:

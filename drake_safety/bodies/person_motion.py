@@ -22,7 +22,9 @@ with τ = (t - t_0) / T clipped to [0, 1]:
 Joint trajectory. :class:`JointTrajectory` holds n generalized coordinates, each moved by
 non-overlapping segments (one profile each) and held still between them. It is compiled once into
 a table of time intervals (every segment start and end is an interval boundary), so evaluating
-it at t is one ``bisect`` and a handful of vector operations on n numbers.
+it at t is one ``bisect`` and one profile per segment moving in that interval (pure Python,
+``JointTrajectory.at``); ``at_times`` evaluates many times at once (NumPy, vectorised over the
+times).
 
 Two-link IK. :func:`two_link_ik` places the wrist-side point W of a shoulder (S) → elbow (E) →
 W chain of lengths l1, l2 at a target point: with d = |p_ST| clipped to the workspace
@@ -140,10 +142,28 @@ class JointTrajectory:
                     self._q0[r, c], self._dq[r, c], self._rho[r, c] = qa, qb - qa, rho
                 else:
                     self._q0[r, c] = held
-        #: Per row, the (coordinate, ρ) pairs that follow the ``constant`` profile.
-        self._ramps = [[(int(c), float(self._rho[r, c])) for c in np.flatnonzero(self._rho[r])]
-                       for r in range(rows)]
-        for a in (self._t0, self._inv_t, self._q0, self._dq, self._rho):
+        self._events_array = np.array(events, dtype=float)
+        #: (rows, 5, n): t0, 1/T, q at t0, q_end - q_start, ρ per row (``at_times``).
+        self._table = np.stack([self._t0, self._inv_t, self._q0, self._dq, self._rho], axis=1)
+        # Scalar tables for ``at``: per row, the held values (a list: rows that move nothing
+        # cost one list copy) and the moving coordinates grouped by segment, so a row's
+        # profile is evaluated once per segment, not once per coordinate:
+        # ((t0, 1/T, ρ, ((coordinate, q_start, q_end - q_start), ...)), ...).
+        self._q0_lists = [row.tolist() for row in self._q0]
+        self._row_segments = []
+        for r in range(rows):
+            groups: dict[tuple[float, float, float], list] = {}
+            for c in np.flatnonzero(self._inv_t[r]):
+                key = (float(self._t0[r, c]), float(self._inv_t[r, c]), float(self._rho[r, c]))
+                groups.setdefault(key, []).append(
+                    (int(c), float(self._q0[r, c]), float(self._dq[r, c])))
+            self._row_segments.append(tuple((t0, inv_t, rho, tuple(items))
+                                            for (t0, inv_t, rho), items in groups.items()))
+        #: Per row, the coordinates it moves (a frozenset; empty: everything held).
+        self.row_moving = tuple(frozenset(c for *_, items in segs for c, _, _ in items)
+                                for segs in self._row_segments)
+        for a in (self._t0, self._inv_t, self._q0, self._dq, self._rho, self._events_array,
+                  self._table):
             a.setflags(write=False)
 
     @property
@@ -162,16 +182,50 @@ class JointTrajectory:
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(q(t), q̇(t)), each (n,), for a scalar time t [s]."""
+        _, q, qd = self.at(t)
+        return np.array(q), np.array(qd)
+
+    def row(self, t: float) -> int:
+        """The index of the time interval holding t (``row_moving[row(t)]`` are the
+        coordinates moving at t)."""
+        return bisect.bisect_right(self._events, t)
+
+    def at(self, t: float) -> tuple[int, list[float], list[float]]:
+        """(row(t), q(t), q̇(t)) with q and q̇ as lists of n floats: ``__call__`` without
+        NumPy, for callers that go on with scalar code (pure Python: a few µs per call)."""
         r = bisect.bisect_right(self._events, t)
-        inv_t = self._inv_t[r]
-        tau = (t - self._t0[r]) * inv_t
-        np.maximum(tau, 0.0, out=tau)
-        np.minimum(tau, 1.0, out=tau)
+        q = self._q0_lists[r][:]
+        qd = [0.0] * len(q)
+        for t0, inv_t, rho, items in self._row_segments[r]:
+            tau = (t - t0) * inv_t
+            tau = 0.0 if tau < 0.0 else (1.0 if tau > 1.0 else tau)
+            if rho == 0.0:  # min_jerk
+                tau2 = tau * tau
+                s = tau2 * tau * (10.0 - 15.0 * tau + 6.0 * tau2)
+                ds = 30.0 * tau2 * (1.0 - 2.0 * tau + tau2) * inv_t
+            else:
+                s, ds = _ramp_scalar(tau, rho)
+                ds *= inv_t
+            for c, qa, dq in items:
+                q[c] = qa + s * dq
+                qd[c] = ds * dq
+        return r, q, qd
+
+    def at_times(self, times, coordinates=None) -> tuple[np.ndarray, np.ndarray]:
+        """(q, q̇), each (T, n), at every time of the 1-D array ``times`` [s] (vectorised;
+        agrees with ``__call__`` to rounding). ``coordinates``: a slice or index list to
+        evaluate only those (then (T, len) each)."""
+        t = np.asarray(times, dtype=float).reshape(-1)
+        r = np.searchsorted(self._events_array, t, side="right")
+        table = self._table if coordinates is None else self._table[:, :, coordinates]
+        t0, inv_t, q0, dq, rho = np.moveaxis(table[r], 1, 0)  # one gather, five (T, n) views
+        tau = (t[:, None] - t0) * inv_t
+        np.clip(tau, 0.0, 1.0, out=tau)
         s, ds = min_jerk(tau)
-        for c, rho in self._ramps[r]:  # few coordinates: scalar code beats array calls here
-            s[c], ds[c] = _ramp_scalar(float(tau[c]), rho)
-        dq = self._dq[r]
-        return self._q0[r] + s * dq, ds * dq * inv_t
+        ramp = rho > 0.0
+        if ramp.any():
+            s[ramp], ds[ramp] = ramp_profile(tau[ramp], rho[ramp])
+        return q0 + s * dq, ds * inv_t * dq
 
 
 def two_link_ik(p_ST, l1: float, l2: float, elbow_hint, max_flexion: float

@@ -6,6 +6,9 @@
   operations in the same order as the reference, so the results are bit-identical.
 * ``effective_masses``: 1 / (u^T J M^-1 J^T u) for all points with one Cholesky factorisation
   of M per call (``inertia.effective_masses`` calls it).
+* ``danger_terms``: at every critical point, the approach velocity (eq 3's v), dd/dq, and the
+  factors and danger index of eqs (1)-(6) (``danger_evaluation.DangerEvaluation.evaluate``
+  calls it; ``danger.distance_factor`` & co. are the vectorised NumPy reference).
 
 Kernels are written as scalar loops (an array expression inside a loop allocates) with
 explicit signatures, so there is exactly one machine-code version of each: every input is
@@ -39,6 +42,7 @@ _I1 = types.Array(types.int64, 1, "C", readonly=True)
 _CP_SIG = (_F2, _F1, _I1, _F2, _F1, _F2, _I1, types.float64, types.float64, types.float64,
            types.float64)
 _EM_SIG = (_F3, _F2, _F2, types.float64)
+_DT_SIG = (_F3, _F1, _F2, _F2, _F1, _F1, _F1) + (types.float64,) * 7
 
 
 def _compiled(*signature, **options):
@@ -399,6 +403,54 @@ def effective_masses(J, M, u, cap):
     return out, True
 
 
+@_compiled(_DT_SIG, nogil=True, error_model="numpy")
+def danger_terms(J, v, v_obstacle, u, distance, m_u, weight, d_floor, d_max, k_d, v_min, k_v,
+                 v_clip, i_max):
+    """Eqs (1)-(6) at K critical points (DangerEvaluation's per-point arithmetic).
+
+    Args:
+        J (K, 3, n): translational Jacobians at the points; v (n,): joint velocities;
+        v_obstacle (K, 3), u (K, 3): obstacle velocities and unit vectors robot -> obstacle;
+        distance (K,), m_u (K,): d and the effective mass; weight (K,): the region weight;
+        the DangerParams' d_floor, d_max, k_d, v_min, k_v, the velocity clip and i_max.
+
+    Returns:
+        out (K, 5 + n): columns approach velocity v = (J v - v_h) . u, f_D (eq 1), f_V (eq 3),
+        f_I (eq 5), DI = f_D f_V f_I w (eq 6), then dd/dq = -u^T J. A non-finite v (overflow)
+        is returned as it is, for the caller to refuse.
+    """
+    n_k, _, n = J.shape
+    out = np.empty((n_k, 5 + n))
+    for k in range(n_k):
+        vx = 0.0
+        vy = 0.0
+        vz = 0.0
+        for j in range(n):
+            vx += J[k, 0, j] * v[j]
+            vy += J[k, 1, j] * v[j]
+            vz += J[k, 2, j] * v[j]
+            out[k, 5 + j] = -(u[k, 0] * J[k, 0, j] + u[k, 1] * J[k, 1, j]
+                              + u[k, 2] * J[k, 2, j])
+        vel = ((vx - v_obstacle[k, 0]) * u[k, 0] + (vy - v_obstacle[k, 1]) * u[k, 1]
+               + (vz - v_obstacle[k, 2]) * u[k, 2])
+        d = distance[k]
+        f_d = 0.0
+        if d <= d_max:
+            inv = 1.0 / (d if d > d_floor else d_floor) - 1.0 / d_max
+            f_d = k_d * inv * inv
+        f_v = 0.0
+        if vel >= v_min:
+            w = (vel if vel < v_clip else v_clip) - v_min
+            f_v = k_v * w * w
+        f_i = m_u[k] / i_max
+        out[k, 0] = vel
+        out[k, 1] = f_d
+        out[k, 2] = f_v
+        out[k, 3] = f_i
+        out[k, 4] = f_d * f_v * f_i * weight[k]
+    return out
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) and run every kernel once on tiny inputs.
 
@@ -413,3 +465,6 @@ def warm_up() -> None:
     J = np.zeros((1, 3, 2))
     J[0, 0, 0] = 1.0
     effective_masses(J, np.eye(2), np.array([[1.0, 0.0, 0.0]]), 100.0)
+    one = np.ones(1)
+    danger_terms(J, np.ones(2), np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), 0.5 * one,
+                 one, one, 1e-3, 0.8, 1.0, -0.2, 1.0, 1e6, 1.0)

@@ -23,10 +23,16 @@ fixed in its part's frame at ``X_FG``: 7 frames and 16 geometries per person (a 
 segment would cost 16 poses per tick for nothing: segments of one part never move relative to
 one another).
 
-Per tick, one evaluation per time (a cache entry) feeds all three output ports.
+Per tick, one evaluation per time (a cache entry) feeds all three output ports; the people's
+part poses are computed only when geometry is registered (``scene_graph`` given). Post-run
+analysis (``clearance.py``) should use ``true_sphere_centres_at_times`` and
+``body_positions_at_times``: the same values at many times at once, vectorised over the times
+(about 1 µs per person per time instead of tens of µs per call).
 """
 
 from __future__ import annotations
+
+import bisect
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -172,6 +178,17 @@ class HumanBodies(LeafSystem):
         self.obstacle_regions = [
             np.unique(self.sphere_regions[self.sphere_obstacle_ids == i])
             for i in range(len(self.body_names))]
+        # Per-call tables: the plain bodies' keyframes as Python floats (``_plain_at``), and
+        # each person's rows in the sphere arrays.
+        self._plain_tables = []
+        for m in self.motions:
+            times = m.times.tolist()
+            durations = np.diff(m.times).tolist()
+            deltas = np.diff(m.positions, axis=0).tolist()
+            self._plain_tables.append((times, m.positions.tolist(), durations, deltas))
+        counts = [m.num_spheres for m in self.person_models]
+        starts = np.cumsum([len(self._plain_radii)] + counts).tolist()
+        self._person_rows = [slice(a, b) for a, b in zip(starts[:-1], starts[1:], strict=True)]
 
         self._source_id = None
         self.frame_ids = []
@@ -249,45 +266,92 @@ class HumanBodies(LeafSystem):
     def num_spheres(self) -> int:
         return self._radii.shape[0]
 
+    def _plain_at(self, t: float) -> tuple[list, list]:
+        """The plain bodies' reference points and velocities at t, as lists of 3-tuples:
+        ``KeyframeMotion.position`` / ``velocity`` in scalar Python (the same operations)."""
+        p_rows, v_rows = [], []
+        for times, positions, durations, deltas in self._plain_tables:
+            if len(times) == 1:
+                p_rows.append(positions[0])
+                v_rows.append((0.0, 0.0, 0.0))
+                continue
+            k = min(max(bisect.bisect_right(times, t) - 1, 0), len(times) - 2)
+            duration = durations[k]
+            tau = (t - times[k]) / duration
+            tau = 0.0 if tau < 0.0 else (1.0 if tau > 1.0 else tau)
+            tau2 = tau * tau
+            s = tau2 * tau * (10.0 - 15.0 * tau + 6.0 * tau2)
+            g = 30.0 * tau2 * (1.0 - 2.0 * tau + tau2) / duration
+            (px, py, pz), (dx, dy, dz) = positions[k], deltas[k]
+            p_rows.append((px + s * dx, py + s * dy, pz + s * dz))
+            v_rows.append((g * dx, g * dy, g * dz))
+        return p_rows, v_rows
+
     def body_positions_at(self, t: float) -> np.ndarray:
         """(num_bodies, 3) reference points [m] at time t (a person: the pelvis centre)."""
-        rows = [m.position(t) for m in self.motions]
+        rows = self._plain_at(t)[0] if self.motions else []
         rows += [m.root_position_at(t) for m in self.person_models]
-        return np.stack(rows) if rows else np.zeros((0, 3))
+        return np.array(rows, dtype=float).reshape(-1, 3)
 
     def body_velocities_at(self, t: float) -> np.ndarray:
         """(num_bodies, 3) reference point velocities [m/s] at time t."""
-        rows = [m.velocity(t) for m in self.motions]
-        rows += [m.evaluate(t, frames=False).v_WR for m in self.person_models]
-        return np.stack(rows) if rows else np.zeros((0, 3))
+        rows = self._plain_at(t)[1] if self.motions else []
+        rows += [m.root_velocity_at(t) for m in self.person_models]
+        return np.array(rows, dtype=float).reshape(-1, 3)
 
     def _snapshot_at(self, t: float) -> _Snapshot:
-        body = self._body_of_sphere
-        p_plain = np.zeros((0, 3))
-        v_plain = np.zeros((0, 3))
-        positions = []
-        if self.motions:
-            p_WB = np.stack([m.position(t) for m in self.motions])
-            v_WB = np.stack([m.velocity(t) for m in self.motions])
-            p_plain, v_plain = p_WB[body] + self._p_BS, v_WB[body]
-            positions.append(p_WB)
-        p_all, v_all, part_poses = [p_plain], [v_plain], []
-        for model in self.person_models:
-            state = model.evaluate(t)
-            p_all.append(state.p_WS)
-            v_all.append(state.v_WS)
-            positions.append(state.p_WR[None, :])
-            part_poses.append((state.R_WF, state.p_WF))
+        frames = self._source_id is not None  # part poses only for registered geometry
+        both = np.empty((self.num_spheres, 6))  # [p_WC | v_WC]
+        positions = np.empty((self.num_bodies, 3))
+        num_plain = len(self._humans)
+        if num_plain:
+            p_rows, v_rows = self._plain_at(t)
+            p_WB, v_WB = np.array(p_rows), np.array(v_rows)
+            body = self._body_of_sphere
+            np.add(p_WB[body], self._p_BS, out=both[:len(body), :3])
+            both[:len(body), 3:] = v_WB[body]
+            positions[:num_plain] = p_WB
+        part_poses = []
+        for k, model in enumerate(self.person_models):
+            p_WR, R_WF, p_WF = model.evaluate_into(t, both[self._person_rows[k]], frames)
+            positions[num_plain + k] = p_WR
+            if frames:
+                part_poses.append((R_WF, p_WF))
         spheres = SphereSet(
-            p_WC=np.concatenate(p_all),
+            p_WC=both[:, :3],
             radii=self._radii,
-            v_WC=np.concatenate(v_all),
+            v_WC=both[:, 3:],
             obstacle_ids=self.sphere_obstacle_ids,
             stamp=t,
             regions=self.sphere_regions,
         )
-        positions = np.concatenate(positions) if positions else np.zeros((0, 3))
         return _Snapshot(spheres, positions, part_poses)
+
+    # ------------------------------------------------------------------ many times at once
+
+    def true_sphere_centres_at_times(self, times) -> np.ndarray:
+        """(T, N, 3) the centres of ``true_spheres_at(t).p_WC`` (the same sphere order) at
+        every time of ``times`` (T,) [s], vectorised over the times (post-run analysis)."""
+        t = np.asarray(times, dtype=float).reshape(-1)
+        out = np.empty((t.size, self.num_spheres, 3))
+        body = self._body_of_sphere
+        if self.motions:
+            p_WB = np.stack([m.position(t) for m in self.motions], axis=1)  # (T, H, 3)
+            np.add(p_WB[:, body], self._p_BS, out=out[:, :len(body)])
+        for k, model in enumerate(self.person_models):
+            model.spheres_into(t, out[:, self._person_rows[k]])
+        return out
+
+    def body_positions_at_times(self, times) -> np.ndarray:
+        """(T, num_bodies, 3) ``body_positions_at`` at every time of ``times`` (T,) [s]."""
+        t = np.asarray(times, dtype=float).reshape(-1)
+        out = np.empty((t.size, self.num_bodies, 3))
+        for i, m in enumerate(self.motions):
+            out[:, i] = m.position(t)
+        num_plain = len(self._humans)
+        for k, model in enumerate(self.person_models):
+            out[:, num_plain + k] = model.root_positions_at_times(t)
+        return out
 
     def true_spheres_at(self, t: float) -> SphereSet:
         """The ground-truth ``SphereSet`` at time t (stamp t); empty without obstacles."""
