@@ -298,12 +298,11 @@ def _bench_safety_tick(name: str, duration: float) -> dict:
     builder = DiagramBuilder()
     builder.AddSystem(station)
     station.set_name("station")
-    mode_logger = None
     for port in LOGGED_PORTS:  # as SimulateScenario logs them
         if station.HasOutputPort(port):
-            logger = LogVectorOutput(station.GetOutputPort(port), builder, dt)
-            if port == "mode":
-                mode_logger = logger
+            LogVectorOutput(station.GetOutputPort(port), builder, dt)
+    # The mode, to tell nominal from evasive ticks (a C++ port: adds no Python work).
+    mode_logger = LogVectorOutput(station.GetOutputPort("mode"), builder, dt)
     diagram = builder.Build()
     present = [s for s in SAFETY_SYSTEMS if station.HasSubsystemNamed(s)]
     counted = {}

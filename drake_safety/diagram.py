@@ -37,7 +37,7 @@ from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.controllers import InverseDynamics, PidController
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.primitives import Adder, ConstantVectorSource, Saturation
+from pydrake.systems.primitives import Adder, ConstantVectorSource, Demultiplexer, Saturation
 
 from drake_safety.bodies.robot_spheres import LoadRobotSpheres, RobotSpheres
 from drake_safety.core import kernels
@@ -232,7 +232,12 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
     state = plant.get_state_output_port(arm)
     perceived = perception.perceived_spheres_output
     builder.Connect(task.planned_next_state_output, planned.state_input)
-    builder.Connect(safety.mode_output, planned.mode_input)
+    # The planner's state, split in C++: what the PID, the gated evaluator and the loggers read
+    # every tick costs no Python call.
+    parts = add(Demultiplexer(list(SafetyPlanner.state_layout(n))), "planner_state_split")
+    builder.Connect(safety.planner_state_output, parts.get_input_port(0))
+    commanded_state, virtual_forces, mode = (parts.get_output_port(k) for k in range(3))
+    builder.Connect(mode, planned.mode_input)
     builder.Connect(perceived, planned.obstacles_input)
     builder.Connect(state, measured.state_input)
     builder.Connect(perceived, measured.obstacles_input)
@@ -246,7 +251,7 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
     builder.Connect(measured.report_output, safety.measured_report_input)
     builder.Connect(perceived, safety.obstacles_input)
     builder.Connect(state, pid.get_input_port_estimated_state())
-    builder.Connect(safety.commanded_state_output, pid.get_input_port_desired_state())
+    builder.Connect(commanded_state, pid.get_input_port_desired_state())
     builder.Connect(pid.get_output_port_control(), torques.get_input_port(0))
     builder.Connect(state, gravity.get_input_port_estimated_state())
     if c.gravity_compensation:
@@ -271,20 +276,23 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
             "safety_visualizer")
         builder.Connect(perceived, vis.GetInputPort("perceived_spheres"))
         builder.Connect(safety.commanded_report_output, vis.GetInputPort("report"))
-        builder.Connect(safety.mode_output, vis.GetInputPort("mode"))
+        builder.Connect(mode, vis.GetInputPort("mode"))
         builder.Connect(state, vis.GetInputPort("state"))
 
     exports = {
         "measured_state": state,
-        "commanded_state": safety.commanded_state_output,
+        "commanded_state": commanded_state,
         "planned_state": task.planned_state_output,
-        "mode": safety.mode_output,
-        "virtual_forces": safety.virtual_forces_output,
+        "mode": mode,
+        "virtual_forces": virtual_forces,
         "status": safety.status_output,
         "replan_request": safety.replan_request_output,
         "plan_id": task.plan_id_output,
         "max_di_measured": measured.max_danger_index_output,
         "max_di_planned": planned.max_danger_index_output,
+        "planner_state": safety.planner_state_output,
+        "measured_summary": measured.summary_output,
+        "planned_summary": planned.summary_output,
         "obstacle_di": measured.obstacle_danger_output,
         "obstacle_region": measured.obstacle_region_output,
         "min_perceived_distance": measured.min_distance_output,

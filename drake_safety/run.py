@@ -29,8 +29,17 @@ from drake_safety.diagram import JointLimits, MakeSafetyDiagram
 from drake_safety.scenario import Scenario
 from drake_safety.systems.safety_planner import Mode
 
-#: The vector ports that are logged (every control tick) and saved in log.npz.
+#: The vector ports that are logged (every control tick). Few and wide: a logger pulls its
+#: port every tick, and each Python-computed port is a Python call. ``planner_state`` (C++) and
+#: the evaluators' ``summary`` ports are split into log.npz's signals by ``SplitLogs``.
 LOGGED_PORTS = (
+    "measured_state", "planner_state", "planned_state", "measured_summary", "planned_summary",
+    "effort", "plan_id",
+)
+
+#: log.npz's signals, as the logged ports are split after the run (LOGGED_PORTS' wide ones
+#: are not saved themselves).
+LOGGED_SIGNALS = (
     "measured_state", "commanded_state", "planned_state", "mode", "virtual_forces", "status",
     "max_di_measured", "max_di_planned", "obstacle_di", "obstacle_region",
     "min_perceived_distance", "effort", "plan_id",
@@ -126,6 +135,7 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
         data = logger.FindLog(context)
         log["t"] = data.sample_times().copy()
         log[name] = data.data().T.copy()
+    SplitLogs(station, log)
     plant = station.GetSubsystemByName("plant")
     truth = GroundTruthOf(station, scenario)
     log["true_distances"] = truth.distances(log["t"], log["measured_state"])
@@ -135,6 +145,26 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
                         truth.closest_contact(log["t"], log["measured_state"],
                                               log["true_distances"]))
     return RunResult(scenario, summary, log, diagram, meshcat)
+
+
+def SplitLogs(station, log: dict) -> None:
+    """Replaces the wide logged ports by the signals of LOGGED_SIGNALS (in place)."""
+    from drake_safety.systems.safety_planner import SafetyPlanner
+
+    planner = station.GetSubsystemByName("safety_planner")
+    x = log.pop("planner_state")
+    sizes = SafetyPlanner.state_layout(planner.num_joints)
+    commanded, forces, mode, _ = np.split(x, np.cumsum(sizes)[:-1], axis=1)
+    log["commanded_state"], log["virtual_forces"], log["mode"] = commanded, forces, mode
+    log["status"] = SafetyPlanner.status_from_state(x)
+    measured = station.GetSubsystemByName("measured_danger").split_summary(
+        log.pop("measured_summary"))
+    log["max_di_measured"] = measured["max_danger_index"]
+    log["min_perceived_distance"] = measured["min_distance"]
+    log["obstacle_di"] = measured["obstacle_danger_index"]
+    log["obstacle_region"] = measured["obstacle_region"]
+    log["max_di_planned"] = station.GetSubsystemByName("planned_danger").split_summary(
+        log.pop("planned_summary"))["max_danger_index"]
 
 
 class RealTimeWatch:

@@ -221,10 +221,49 @@ def test_the_planned_evaluator_reads_the_safety_planners_mode():
         (dst.get_name(), dst.get_input_port(i).get_name()):
         (src.get_name(), src.get_output_port(o).get_name())
         for (dst, i), (src, o) in diagram.connection_map().items()}
-    assert connections[("planned_danger", "mode")] == ("safety_planner", "mode")
+    assert connections[("planned_danger", "mode")] == ("planner_state_split", "y2")
+    assert connections[("planner_state_split", "u0")] == ("safety_planner", "planner_state")
     assert connections[("planned_danger", "state")] == (task.get_name(), "planned_next_state")
     assert connections[("measured_danger", "state")][0] == world.get_name()
     assert measured.mode_input is None and planned.mode_input is not None
     assert connections[("safety_planner", "planned_report")] == ("planned_danger", "report")
     assert connections[("safety_planner", "measured_report")] == ("measured_danger", "report")
     assert safety.num_joints == 3
+
+
+def test_the_split_planner_state_is_what_the_planners_own_ports_say():
+    """The C++ Demultiplexer of planner_state gives the PID, the gated evaluator and the logs
+    exactly what the planner's commanded_state / virtual_forces / mode / status ports give."""
+    from drake_safety.systems.safety_planner import SafetyPlanner
+
+    diagram = MakeSafetyDiagram(LoadScenario("planar_pass"))
+    context = diagram.CreateDefaultContext()
+    safety = diagram.GetSubsystemByName("safety_planner")
+    x = np.arange(3 * 3 + 13, dtype=float) * 0.1  # a made-up planner state
+    safety_context = safety.GetMyMutableContextFromRoot(context)
+    safety_context.SetDiscreteState(x)
+    for port in ("commanded_state", "virtual_forces", "mode"):
+        np.testing.assert_array_equal(diagram.GetOutputPort(port).Eval(context),
+                                      safety.GetOutputPort(port).Eval(safety_context))
+    np.testing.assert_array_equal(SafetyPlanner.status_from_state(x),
+                                  safety.GetOutputPort("status").Eval(safety_context))
+    pid = diagram.GetSubsystemByName("pid")
+    np.testing.assert_array_equal(
+        pid.get_input_port_desired_state().Eval(pid.GetMyContextFromRoot(context)), x[:6])
+
+
+def test_the_summary_port_carries_the_four_signals(plant, spheres):
+    system = DangerEvaluator(DangerEvaluation(plant, spheres, TABLE1, 4.5), num_obstacles=2)
+    context = system.CreateDefaultContext()
+    system.state_input.FixValue(context, np.r_[np.zeros(3), 0.5, 0.0, 0.0])
+    system.obstacles_input.FixValue(context, SphereSet(
+        [[0.9, 0.0, 0.3], [0.3, 0.0, -0.3]], [0.1, 0.1], np.zeros((2, 3)), [0, 1], 0.0))
+    parts = system.split_summary(system.summary_output.Eval(context))
+    np.testing.assert_array_equal(parts["max_danger_index"],
+                                  system.max_danger_index_output.Eval(context))
+    np.testing.assert_array_equal(parts["min_distance"], system.min_distance_output.Eval(context))
+    np.testing.assert_array_equal(parts["obstacle_danger_index"],
+                                  system.obstacle_danger_output.Eval(context))
+    np.testing.assert_array_equal(parts["obstacle_region"],
+                                  system.obstacle_region_output.Eval(context))
+    assert parts["max_danger_index"][0] > 0

@@ -12,7 +12,7 @@ SUBSYSTEMS = {"plant", "scene_graph", "human_bodies", "perception", "task_planne
               "gravity_compensation", "torque_sum", "effort_limiter"}
 EXPORTS = {"measured_state", "commanded_state", "planned_state", "mode", "virtual_forces",
            "status", "replan_request", "plan_id", "max_di_measured", "max_di_planned",
-           "obstacle_di", "obstacle_region",
+           "obstacle_di", "obstacle_region", "planner_state", "measured_summary", "planned_summary",
            "min_perceived_distance", "human_positions", "effort",
            "perceived_spheres", "true_spheres", "measured_report", "commanded_report",
            "query_object"}

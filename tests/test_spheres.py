@@ -255,3 +255,21 @@ def test_approach_velocity_with_critical_points_closing_positive():
     cp = find_critical_points([[0, 0, 0.0]], [0.1], [0], obstacles)
     v = approach_velocity(np.array([[0.0, 0.0, 0.6]]), cp.v_obstacle, cp.u)
     assert v.shape == (1,) and v[0] == pytest.approx(1.0)
+
+
+def test_moved_keeps_ids_and_regions_and_records_problems():
+    base = SphereSet([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], [0.1, 0.2], np.zeros((2, 3)), [3, 1],
+                     1.0, regions=[4, -1])
+    moved = base.moved([[0.0, 1.0, 0.0], [1.0, 1.0, 0.0]], np.ones((2, 3)), 2.0)
+    np.testing.assert_array_equal(moved.p_WC[:, 1], [1.0, 1.0])
+    np.testing.assert_array_equal(moved.obstacle_ids, [3, 1])
+    np.testing.assert_array_equal(moved.regions, [4, -1])
+    np.testing.assert_array_equal(moved.radii, [0.1, 0.2])
+    assert moved.stamp == 2.0 and moved.problems() == [] and not moved.p_WC.flags.writeable
+    grown = base.moved(base.p_WC, base.v_WC, 2.0, radii=[0.3, 0.4])
+    np.testing.assert_array_equal(grown.radii, [0.3, 0.4])
+    bad = base.moved([[np.nan, 0.0, 0.0], [1.0, 0.0, 0.0]], np.zeros((2, 3)), 2.0)
+    assert bad.problems() == ["SphereSet.p_WC contains NaN or inf"]
+    assert base.moved(base.p_WC, base.v_WC, float("inf")).problems()
+    with pytest.raises(ValueError, match="do not fit"):
+        base.moved(np.zeros((3, 3)), np.zeros((3, 3)), 0.0)

@@ -106,6 +106,34 @@ class SphereSet:
         if validate and self._problems:
             raise ValueError("; ".join(self._problems))
 
+    def moved(self, p_WC, v_WC, stamp: float, radii=None) -> SphereSet:
+        """The same spheres (obstacle ids, regions; radii unless given) at new centres and
+        velocities: what a 1 kHz source makes every tick, without re-validating the data that
+        did not change (ids and regions were checked when this set was made).
+
+        p_WC and v_WC must have this set's shape (a ValueError otherwise); they and ``radii``
+        are copied read-only. Their problems (NaN, inf, negative radii, a non-finite stamp)
+        are recorded as ``problems()``, never raised, as with ``validate=False``.
+        """
+        n = self.radii.shape[0]
+        p = np.array(p_WC, dtype=float, copy=True)
+        v = np.array(v_WC, dtype=float, copy=True)
+        r = self.radii if radii is None else np.array(radii, dtype=float, copy=True)
+        if p.shape != (n, 3) or v.shape != (n, 3) or r.shape != (n,):
+            raise ValueError(f"SphereSet.moved: shapes {p.shape}, {v.shape}, {r.shape} do not "
+                             f"fit a set of {n} spheres")
+        for a in (p, v, r):
+            a.setflags(write=False)
+        out = object.__new__(SphereSet)
+        for name, value in (("p_WC", p), ("radii", r), ("v_WC", v),
+                            ("obstacle_ids", self.obstacle_ids), ("regions", self.regions),
+                            ("stamp", float(stamp))):
+            object.__setattr__(out, name, value)
+        object.__setattr__(out, "_problems", out._find_problems())
+        if "obstacle_groups" in self.__dict__:  # same ids: the same grouping
+            object.__setattr__(out, "obstacle_groups", self.__dict__["obstacle_groups"])
+        return out
+
     @staticmethod
     def empty(stamp: float = 0.0) -> SphereSet:
         return SphereSet(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)), np.zeros(0, int), stamp)

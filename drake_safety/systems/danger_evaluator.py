@@ -62,6 +62,19 @@ class DangerEvaluator(LeafSystem):
         self.obstacle_region_output = self.DeclareVectorOutputPort(
             "obstacle_region", self._k, self._calc_obstacle_region,
             prerequisites_of_calc={self.report_output.cache_entry().ticket()})
+        # All of the above in one vector, for a logger: one Python call per tick, not four.
+        self.summary_output = self.DeclareVectorOutputPort(
+            "summary", 2 + 2 * self._k, self._calc_summary,
+            prerequisites_of_calc={self.report_output.cache_entry().ticket()})
+
+    def split_summary(self, summary) -> dict:
+        """The ``summary`` port's pieces (one vector, or a (T, 2 + 2K) log of them) by the
+        names of the ports they copy: max_danger_index, min_distance, obstacle_danger_index,
+        obstacle_region."""
+        s = np.asarray(summary, float)
+        k = self._k
+        return {"max_danger_index": s[..., 0:1], "min_distance": s[..., 1:2],
+                "obstacle_danger_index": s[..., 2:2 + k], "obstacle_region": s[..., 2 + k:]}
 
     @property
     def evaluation(self) -> DangerEvaluation:
@@ -94,6 +107,12 @@ class DangerEvaluator(LeafSystem):
             if report.di[row] > di[k]:  # no danger, no region: -1 while DI = 0
                 di[k], region[k] = report.di[row], report.region[row]
         return di, region
+
+    def _calc_summary(self, context, output: BasicVector):
+        report = self.report_output.Eval(context)
+        di, region = self._worst_per_obstacle(report)
+        output.SetFromVector(np.concatenate(
+            [[report.max_di, min(report.min_distance, 1e3)], di, region]))
 
     def _calc_obstacle_danger(self, context, output: BasicVector):
         output.SetFromVector(self._worst_per_obstacle(self.report_output.Eval(context))[0])

@@ -172,6 +172,9 @@ class HumanBodies(LeafSystem):
         self.sphere_regions = np.concatenate(regions)
         for a in (self._radii, self.sphere_obstacle_ids, self.sphere_regions):
             a.setflags(write=False)
+        n = self._radii.shape[0]
+        self._template = SphereSet(np.zeros((n, 3)), self._radii, np.zeros((n, 3)),
+                                   self.sphere_obstacle_ids, regions=self.sphere_regions)
         self.sphere_labels = [self._humans[i].name for i in self._body_of_sphere] + [
             f"{m.name}/{label}" for m in self.person_models for label in m.sphere_names]
         self.obstacle_is_person = [False] * num_plain + [True] * len(people)
@@ -317,14 +320,8 @@ class HumanBodies(LeafSystem):
             positions[num_plain + k] = p_WR
             if frames:
                 part_poses.append((R_WF, p_WF))
-        spheres = SphereSet(
-            p_WC=both[:, :3],
-            radii=self._radii,
-            v_WC=both[:, 3:],
-            obstacle_ids=self.sphere_obstacle_ids,
-            stamp=t,
-            regions=self.sphere_regions,
-        )
+        # The ids, radii and regions were validated once (the template); only motion is new.
+        spheres = self._template.moved(both[:, :3], both[:, 3:], t)
         return _Snapshot(spheres, positions, part_poses)
 
     # ------------------------------------------------------------------ many times at once

@@ -162,15 +162,31 @@ class SafetyPlanner(LeafSystem):
         self.replan_request_output = slice_port("replan_request", base + _S["replan_requests"], 1)
 
         def calc_status(context, output: BasicVector):
-            x = context.get_discrete_state(self._xs).value()[base:]
-            output.SetFromVector([x[_S["replan_requests"]], x[_S["evasive_onsets"]],
-                                  x[_S["faults"]], x[_S["goal_unreachable"]],
-                                  x[_S["max_di"]], x[_S["fault_active"]]])
+            output.SetFromVector(self.status_from_state(
+                context.get_discrete_state(self._xs).value()))
 
         self.status_output = self.DeclareVectorOutputPort(
             "status", 6, calc_status, prerequisites_of_calc={self.xd_ticket()})
         self.commanded_report_output = self.DeclareStateOutputPort(
             "commanded_report", self._report_index)
+        # The whole discrete state, evaluated in C++ (no Python call): the diagram splits it
+        # with a Demultiplexer for the PID and the loggers (see state_layout).
+        self.planner_state_output = self.DeclareStateOutputPort("planner_state", self._xs)
+
+    @staticmethod
+    def state_layout(n: int) -> tuple[int, ...]:
+        """Sizes of the pieces of ``planner_state``: commanded [q_c; qdot_c] (2n), virtual
+        forces (n), mode (1), the other scalars (mode is the first scalar)."""
+        return (2 * n, n, 1, len(_SCALARS) - 1)
+
+    @staticmethod
+    def status_from_state(x) -> np.ndarray:
+        """The ``status`` vector (see the class docstring) of one ``planner_state`` (2n + n +
+        scalars) or of a (T, ...) log of them."""
+        s = np.asarray(x, float)[..., -len(_SCALARS):]
+        return np.stack([s[..., _S[k]] for k in ("replan_requests", "evasive_onsets", "faults",
+                                                  "goal_unreachable", "max_di",
+                                                  "fault_active")], axis=-1)
 
     # ------------------------------------------------------------------------------ helpers
 

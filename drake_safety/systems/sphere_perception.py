@@ -183,8 +183,8 @@ class SpherePerception(LeafSystem):
                 v_WC = previous.v_WC + alpha * (v_WC - previous.v_WC)
         # validate=False: a corrupt measurement (NaN, inf) is passed on, not raised inside a
         # Drake event; the safety planner sees it through SphereSet.problems() and stops.
-        return SphereSet(p_WC, truth.radii + cfg.radius_inflation_m, v_WC,
-                         truth.obstacle_ids, stamp=t, validate=False, regions=truth.regions)
+        radii = truth.radii + cfg.radius_inflation_m if cfg.radius_inflation_m else None
+        return truth.moved(p_WC, v_WC, t, radii=radii)
 
     def _delivered_index(self, samples: tuple[SphereSet, ...], now: float) -> int:
         """Index of the newest sample old enough to be delivered at ``now``, or -1."""
