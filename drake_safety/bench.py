@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import functools
 import gc
 import json
 import math
@@ -47,7 +48,7 @@ import time
 import numpy as np
 
 from drake_safety.core.danger import TABLE1, danger_index
-from drake_safety.core.spheres import SphereSet, find_critical_points
+from drake_safety.core.spheres import SphereSet, find_critical_points, find_critical_points_numpy
 
 #: The subsystems whose work is "the safety tick" (those present in the diagram are summed).
 SAFETY_SYSTEMS = ("measured_danger", "planned_danger", "safety_planner")
@@ -907,7 +908,22 @@ def _bench_micro(settings: _Settings) -> dict:
                     np.repeat(np.arange(2), 10))
     t_cp = _best_time(lambda: find_critical_points(p_WR, r_R, link, obs), repeats * 10)
     t_cp_loop = _best_time(lambda: _critical_points_loop(p_WR, r_R, link, obs), repeats)
+    # The compiled kernel against the NumPy reference at the CRS sizes (17 robot spheres on 6
+    # links against 2 people x 38 spheres, and 640 obstacle spheres).
+    kernel_vs_numpy = {}
+    for m in (76, 640):
+        p_R = rng.uniform(-1, 1, (17, 3))
+        r = np.full(17, 0.07)
+        links = np.minimum(np.arange(17) // 3, 5)
+        people = SphereSet(rng.uniform(-1, 1, (m, 3)), np.full(m, 0.06), np.zeros((m, 3)),
+                           np.repeat([0, 1], m // 2))
+        args = (p_R, r, links, people)
+        fast = _best_time(functools.partial(find_critical_points, *args), repeats * 10)
+        slow = _best_time(functools.partial(find_critical_points_numpy, *args), repeats * 10)
+        kernel_vs_numpy[str(m)] = {"kernel_us": fast * 1e6, "numpy_us": slow * 1e6,
+                                   "speedup": slow / fast}
     return {
+        "critical_points_kernel_vs_numpy": kernel_vs_numpy,
         "danger_index": {"n_points": n, "vectorised_s": t_vec, "scalar_loop_s": t_loop,
                          "speedup_vectorised_over_loop": t_loop / t_vec},
         "critical_points": {"robot_spheres": 15, "obstacle_spheres": 20,
@@ -1021,6 +1037,9 @@ def format_table(results: dict) -> list[str]:
          f"{m['danger_index']['speedup_vectorised_over_loop']:.0f}x"))
     add(("", "critical_points", "vectorised over loop",
          f"{m['critical_points']['speedup_vectorised_over_loop']:.0f}x"))
+    for size, k in m["critical_points_kernel_vs_numpy"].items():
+        add(("", f"critical_points 17 x {size}", "compiled kernel / NumPy reference",
+             f"{k['kernel_us']:.1f} us / {k['numpy_us']:.0f} us ({k['speedup']:.0f}x)"))
     head = ("section", "case", "metric", "value")
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(3)]
     mach = results["machine"]
