@@ -20,8 +20,10 @@ clearance of clearance.py, which is computed from the logs rather than by a 1 kH
 
 Everything after the safety planner is Drake's C++ (PidController, InverseDynamics in
 gravity-compensation mode, Adder, Saturation): the 1 kHz Python work is the danger evaluations
-and the safety planner only. NaN cannot reach the plant through it: the commanded state is the
-safety planner's (clamped, never NaN) and the measured state is the plant's own.
+and the safety planner only. Its inputs are the safety planner's commanded state (clamped,
+never NaN: a NaN input is a fault and a controlled stop) and the plant's own state, so nothing
+non-finite enters it unless the simulated plant itself diverged (Saturation would pass a NaN
+on: it does not clamp NaN).
 
 Exported output ports: measured_state, commanded_state, planned_state, mode, virtual_forces,
 status, replan_request, plan_id, max_di_measured, max_di_planned, obstacle_di (per obstacle, at

@@ -219,6 +219,8 @@ def ToolFrame(plant, scenario: Scenario, spheres_body_names):
         return plant.GetFrameByName(frame, arm)
     if frame and arm is None and plant.HasFrameNamed(frame):
         return plant.GetFrameByName(frame)
+    if arm is not None:
+        return plant.GetBodyByName(spheres_body_names[-1], arm).body_frame()
     return plant.GetBodyByName(spheres_body_names[-1]).body_frame()
 
 

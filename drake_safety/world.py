@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import pathlib
 
+import numpy as np
 from pydrake.math import RigidTransform
 from pydrake.multibody.parsing import (
     AddModel,
@@ -98,7 +99,10 @@ def _CheckArmFile(url: str) -> None:
     from drake_safety.resources import PACKAGE_URL_PREFIX, resolve_package_url
 
     if "://" not in url or url.startswith(PACKAGE_URL_PREFIX):
-        path = resolve_package_url(url)
+        try:
+            path = resolve_package_url(url)
+        except ValueError as e:
+            raise WorldError(f"robot.model_url {url!r} cannot be loaded: {e}") from None
         if not path.is_file():
             raise WorldError(f"robot.model_url {url!r} cannot be loaded: no such file ({path})")
 
@@ -189,4 +193,12 @@ def MakeControllerPlant(world: MultibodyPlant, world_arm, controller_url: str,
             f"{field} {controller_url!r} has {plant.num_positions()} positions and "
             f"{plant.num_actuators()} actuators; the world's arm has "
             f"{world.num_positions(world_arm)} and {world.num_actuators(world_arm)}")
+    # The PID and gravity compensation give torques in joint (velocity) order; the plant's
+    # actuation port takes them in actuator order: the two must be the same.
+    for name, model in ((field, plant), ("robot.model_url", world)):
+        B = model.MakeActuationMatrix()
+        if B.shape[0] != B.shape[1] or not np.array_equal(B, np.eye(B.shape[0])):
+            raise WorldError(f"{name}: the arm's actuators must act on its joints one to one "
+                             "and in joint order (one actuator per joint, declared in the "
+                             "joints' order)")
     return plant

@@ -273,3 +273,17 @@ def test_moved_keeps_ids_and_regions_and_records_problems():
     assert base.moved(base.p_WC, base.v_WC, float("inf")).problems()
     with pytest.raises(ValueError, match="do not fit"):
         base.moved(np.zeros((3, 3)), np.zeros((3, 3)), 0.0)
+
+
+def test_region_codes_out_of_range_are_problems():
+    from drake_safety.bodies.body_regions import BODY_REGIONS
+    from drake_safety.core import spheres as spheres_module
+
+    assert spheres_module._NUM_BODY_REGIONS == len(BODY_REGIONS)
+    ok = SphereSet(np.zeros((2, 3)), [0.1, 0.1], np.zeros((2, 3)), [0, 0], 0.0,
+                   regions=[-1, len(BODY_REGIONS) - 1])
+    assert ok.problems() == []
+    for bad in ([-2, 0], [0, len(BODY_REGIONS)]):
+        s = SphereSet(np.zeros((2, 3)), [0.1, 0.1], np.zeros((2, 3)), [0, 0], 0.0,
+                      validate=False, regions=bad)
+        assert any("regions" in p for p in s.problems())

@@ -140,3 +140,25 @@ def test_world_pose_of_a_welded_base_is_kept():
     controller = MakeControllerPlant(plant, arm, PLANAR)
     assert isinstance(controller.EvalBodyPoseInWorld(
         controller.CreateDefaultContext(), controller.GetBodyByName("base")), RigidTransform)
+
+
+def test_actuators_out_of_joint_order_are_refused(tmp_path):
+    """The PID's torques are in joint order; an arm whose actuators are declared in another
+    order would put each joint's torque on another joint."""
+    from drake_safety.resources import resolve_package_url
+
+    text = resolve_package_url(PLANAR).read_text()
+    # Declare joint3 (with its link) before joint1: actuators follow declaration order.
+    start = text.index('    <joint name="joint1"')
+    j3 = text.index('    <joint name="joint3"')
+    tail_end = text.index("  </model>")
+    swapped = text[:start] + text[j3:tail_end] + text[start:j3] + text[tail_end:]
+    path = tmp_path / "swapped.sdf"
+    path.write_text(swapped)
+    plant = MultibodyPlant(0.001)
+    arm = AddWorld(plant, str(path), [])
+    plant.Finalize()
+    B = plant.MakeActuationMatrix()
+    assert not np.array_equal(B, np.eye(3)), "the model's actuators did not change order"
+    with pytest.raises(WorldError, match="in joint order"):
+        MakeControllerPlant(plant, arm, str(path))

@@ -21,6 +21,11 @@ import functools
 
 import numpy as np
 
+#: Body-region codes are -1 (no person) or an index into bodies/body_regions.BODY_REGIONS
+#: (12 regions; core/ imports nothing of ours, so the count is repeated here and checked
+#: against that table by a test).
+_NUM_BODY_REGIONS = 12
+
 #: Centres closer than this have no defined direction; u falls back to +z (world up).
 COINCIDENT_CENTRES_M = 1e-9
 _FALLBACK_U = np.array([0.0, 0.0, 1.0])
@@ -77,6 +82,10 @@ class SphereSet:
             out.append("SphereSet.radii must be >= 0")
         if not np.isfinite(self.stamp):
             out.append(f"SphereSet.stamp must be finite, got {self.stamp}")
+        if self.regions.size and (self.regions.min() < -1
+                                  or self.regions.max() >= _NUM_BODY_REGIONS):
+            out.append(f"SphereSet.regions must be body-region codes in "
+                       f"[-1, {_NUM_BODY_REGIONS - 1}]")
         return tuple(out)
 
     def __post_init__(self, validate: bool):
