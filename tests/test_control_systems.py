@@ -267,3 +267,27 @@ def test_the_summary_port_carries_the_four_signals(plant, spheres):
     np.testing.assert_array_equal(parts["obstacle_region"],
                                   system.obstacle_region_output.Eval(context))
     assert parts["max_danger_index"][0] > 0
+
+
+def test_worst_point_per_obstacle_matches_a_row_scan(plant, spheres):
+    """The per-obstacle worst DI and its region against a plain scan of the report's rows."""
+    from drake_safety.danger_evaluation import DangerReport
+
+    system = DangerEvaluator(DangerEvaluation(plant, spheres, TABLE1, 4.5), num_obstacles=3)
+    rng = np.random.default_rng(3)
+    for _ in range(50):
+        m = int(rng.integers(0, 12))
+        z = np.zeros(m)
+        z3 = np.zeros((m, 3))
+        di = rng.choice([0.0, 0.2, 0.5, 1.0], m)  # ties and zeros on purpose
+        report = DangerReport(0.0, rng.integers(0, 3, m), rng.integers(-1, 5, m), z3, z3, z3,
+                              z, z, z, z, z, z, di, np.zeros((m, 3)),
+                              region=rng.integers(-1, 12, m))
+        expected_di, expected_region = np.zeros(3), np.full(3, -1.0)
+        for row in range(m):
+            k = report.obstacle[row]
+            if 0 <= k < 3 and report.di[row] > expected_di[k]:
+                expected_di[k], expected_region[k] = report.di[row], report.region[row]
+        got_di, got_region = system._worst_per_obstacle(report)
+        np.testing.assert_array_equal(got_di, expected_di)
+        np.testing.assert_array_equal(got_region, expected_region)
