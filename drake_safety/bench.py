@@ -400,11 +400,10 @@ def _fallback_safety_tick(scenario, duration, station, wall) -> dict:
     diagram's true spheres at each time."""
     from drake_safety.bodies.robot_spheres import LoadRobotSpheres
     from drake_safety.danger_evaluation import DangerEvaluation
-    from drake_safety.world import ArmModelName
+    from drake_safety.world import ArmInstance
 
     plant = station.GetSubsystemByName("plant")
-    arm = plant.GetModelInstanceByName(ArmModelName(scenario.robot.model_url,
-                                                    scenario.robot.model_name))
+    arm = ArmInstance(plant, scenario.robot)
     evaluation = DangerEvaluation(plant, LoadRobotSpheres(scenario.robot.spheres_url),
                                   scenario.safety.danger_params(),
                                   scenario.safety.effective_mass_cap_kg, model_instance=arm)
@@ -532,28 +531,14 @@ def _bench_closed_loop(name: str, duration: float, repeats: int) -> dict:
 def _load_arm(url, spheres_url=None):
     """(plant, RobotSpheres) of a model; spheres generated from its geometry without a file."""
     from drake_safety.bodies.robot_spheres import LoadRobotSpheres
-    from drake_safety.bodies.sphere_generation import (
-        GenerateRobotSpheresForModel,
-        LoadWeldedModel,
-    )
+    from drake_safety.bodies.sphere_generation import GenerateRobotSpheres, LoadWeldedModel
 
-    _, plant, _, _ = LoadWeldedModel(url)
+    _, plant, scene_graph, _ = LoadWeldedModel(url)
     if spheres_url is None:
-        spheres = GenerateRobotSpheresForModel(url).to_robot_spheres()
+        spheres = GenerateRobotSpheres(plant, scene_graph).to_robot_spheres()
     else:
         spheres = LoadRobotSpheres(spheres_url)
     return plant, spheres
-
-
-def _sphere_centres(plant, context, spheres, q) -> np.ndarray:
-    """World centres of the robot spheres at q (from the plant's kinematics alone)."""
-    plant.SetPositions(context, q)
-    out = np.zeros((spheres.num_spheres, 3))
-    for k, name in enumerate(spheres.body_names):
-        X = plant.EvalBodyPoseInWorld(context, plant.GetBodyByName(name))
-        rows = spheres.link_of_sphere == k
-        out[rows] = spheres.p_BS[rows] @ X.rotation().matrix().T + X.translation()
-    return out
 
 
 def _limits(plant):
@@ -580,11 +565,10 @@ def _tick_workload(plant, spheres, params, cap, num_spheres, samples, rng, state
     from drake_safety.danger_evaluation import DangerEvaluation
 
     evaluation = DangerEvaluation(plant, spheres, params, cap)
-    context = plant.CreateDefaultContext()
     lower, upper = _limits(plant)
     mid, half = 0.5 * (lower + upper), 0.5 * (upper - lower)
     q0 = mid + 0.6 * half * rng.uniform(-1, 1, len(lower))
-    obstacles = _obstacles_near(_sphere_centres(plant, context, spheres, q0), num_spheres, 2,
+    obstacles = _obstacles_near(evaluation.robot_sphere_centres(q0), num_spheres, 2,
                                 rng)
     xs = [(np.clip(q0 + rng.normal(scale=0.05, size=len(q0)), lower, upper),
            rng.normal(scale=0.5, size=len(q0))) for _ in range(states)]
@@ -673,7 +657,7 @@ def _bench_distances(settings: _Settings, person_time: float = 3.0) -> dict:
     from drake_safety.bodies.robot_spheres import LoadRobotSpheres
     from drake_safety.danger_evaluation import DangerEvaluation
     from drake_safety.scenario import LoadScenario
-    from drake_safety.world import AddWorld, ArmModelName
+    from drake_safety.world import AddWorld
 
     scenario = LoadScenario(PRIMARY)
     builder = DiagramBuilder()
@@ -707,7 +691,6 @@ def _bench_distances(settings: _Settings, person_time: float = 3.0) -> dict:
                           person_time)
 
     spheres = LoadRobotSpheres(scenario.robot.spheres_url)
-    arm_name = ArmModelName(scenario.robot.model_url, scenario.robot.model_name)
     evaluation = DangerEvaluation(plant, spheres, scenario.safety.danger_params(),
                                   scenario.safety.effective_mass_cap_kg, model_instance=arm)
     link_ids = [list(plant.GetCollisionGeometriesForBody(plant.GetBodyByName(b, arm)))
@@ -782,10 +765,9 @@ def _bench_distances(settings: _Settings, person_time: float = 3.0) -> dict:
         for k, p, d in zip(report.link, report.obstacle, report.distance, strict=True):
             sphere[c, int(k), int(p)] = min(sphere[c, int(k), int(p)], d)
 
-    own_context = plant.CreateDefaultContext()
     t0 = time.perf_counter()
     for q in Q:  # sphere pairs directly: centres from the kinematics, min per (link, person)
-        p_R = _sphere_centres(plant, own_context, spheres, np.asarray(q))
+        p_R = evaluation.robot_sphere_centres(np.asarray(q))
         d = np.linalg.norm(p_R[:, None] - obstacles.p_WC[None], axis=2) \
             - spheres.radii[:, None] - obstacles.radii[None]
         np.minimum.reduceat(np.minimum.reduceat(d, [0] + list(
@@ -797,7 +779,8 @@ def _bench_distances(settings: _Settings, person_time: float = 3.0) -> dict:
     clear = exact >= 0.0
     under = (exact - sphere)[clear & np.isfinite(sphere)]
     return {
-        "robot": arm_name, "people": [p.name for p in people], "person_time_s": person_time,
+        "robot": plant.GetModelInstanceName(arm), "people": [p.name for p in people],
+        "person_time_s": person_time,
         "configurations": n_cfg, "pairs": int(L * P * n_cfg),
         "geometry_pairs_per_configuration": int(sum(len(a) for a in link_ids)
                                                 * len(all_people)),

@@ -87,9 +87,6 @@ class GroundTruth:
         if len(truth) == 0:
             return out
         ids, r_h = truth.obstacle_ids, truth.radii
-        starts = np.flatnonzero(np.r_[True, ids[1:] != ids[:-1]])  # spheres grouped by id
-        grouped = (np.diff(np.r_[starts, len(ids)]) > 0).all() and \
-            len(np.unique(ids[starts])) == len(starts)
         r_r = self._spheres.radii
         q = measured_state[:, : self._nq]
         for first in range(0, len(t), _CHUNK):
@@ -102,11 +99,7 @@ class GroundTruth:
             d = np.sqrt(np.einsum("trhk,trhk->trh", delta, delta))
             per_sphere = (d - r_r[None, :, None] - r_h[None, None, :]).min(axis=1)
             block = out[rows]
-            if grouped:
-                block[:, ids[starts]] = np.minimum.reduceat(per_sphere, starts, axis=1)
-            else:
-                for j, obstacle in enumerate(ids):
-                    block[:, obstacle] = np.minimum(block[:, obstacle], per_sphere[:, j])
+            np.minimum.at(block, (slice(None), ids), per_sphere)  # per obstacle id
             block[~finite] = FAR_AWAY_M
             out[rows] = block
         return out

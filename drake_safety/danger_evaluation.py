@@ -179,8 +179,6 @@ class DangerEvaluation:
         self.world = plant.world_frame()
         self.link_names = tuple(robot_spheres.body_names)
         self._context = plant.CreateDefaultContext()
-        self._sphere_rows = [np.flatnonzero(robot_spheres.link_of_sphere == k)
-                             for k in range(len(self.bodies))]
         self._p_WS = np.zeros((robot_spheres.num_spheres, 3))
         self._X_WB = np.zeros((len(self.bodies), 3, 4))  # [R_WB | p_WB] per body
         self._region_weight = region_weight_table(region_weights)

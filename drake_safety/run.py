@@ -28,6 +28,7 @@ from drake_safety.clearance import GroundTruth
 from drake_safety.diagram import JointLimits, MakeSafetyDiagram
 from drake_safety.scenario import Scenario
 from drake_safety.systems.safety_planner import Mode
+from drake_safety.world import ArmInstance
 
 #: The vector ports that are logged (every control tick). Few and wide: a logger pulls its
 #: port every tick, and each Python-computed port is a Python call. ``planner_state`` (C++) and
@@ -198,30 +199,20 @@ class RealTimeWatch:
 
 def GroundTruthOf(station, scenario: Scenario) -> GroundTruth:
     """The post-run judge (clearance.py) of a ``MakeSafetyDiagram`` station."""
-    from drake_safety.world import ArmModelName
-
     plant = station.GetSubsystemByName("plant")
-    arm = plant.GetModelInstanceByName(
-        ArmModelName(scenario.robot.model_url, scenario.robot.model_name))
     spheres = station.GetSubsystemByName("measured_danger").evaluation.spheres
-    return GroundTruth(plant, arm, spheres, station.GetSubsystemByName("human_bodies"))
+    return GroundTruth(plant, ArmInstance(plant, scenario.robot), spheres,
+                       station.GetSubsystemByName("human_bodies"))
 
 
 def ToolFrame(plant, scenario: Scenario, spheres_body_names):
     """The frame logged as ``ee_position``: ``robot.tool_frame`` if the world's arm has it, else
     the body frame of the last body carrying spheres (the arm's outermost link)."""
-    from drake_safety.world import ArmModelName
-
-    name = ArmModelName(scenario.robot.model_url, scenario.robot.model_name)
-    arm = plant.GetModelInstanceByName(name) if plant.HasModelInstanceNamed(name) else None
+    arm = ArmInstance(plant, scenario.robot)
     frame = scenario.robot.tool_frame
-    if frame and arm is not None and plant.HasFrameNamed(frame, arm):
+    if frame and plant.HasFrameNamed(frame, arm):
         return plant.GetFrameByName(frame, arm)
-    if frame and arm is None and plant.HasFrameNamed(frame):
-        return plant.GetFrameByName(frame)
-    if arm is not None:
-        return plant.GetBodyByName(spheres_body_names[-1], arm).body_frame()
-    return plant.GetBodyByName(spheres_body_names[-1]).body_frame()
+    return plant.GetBodyByName(spheres_body_names[-1], arm).body_frame()
 
 
 def ToolPositions(station, scenario: Scenario, measured_state) -> np.ndarray:

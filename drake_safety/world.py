@@ -112,6 +112,12 @@ def ArmModelName(robot_url: str, model_name: str = "") -> str:
     return model_name or pathlib.PurePosixPath(robot_url.split("://")[-1]).stem
 
 
+def ArmInstance(plant: MultibodyPlant, robot):
+    """The arm's model instance in a world built by :func:`AddWorld` (``robot`` is the
+    scenario's ``RobotConfig``)."""
+    return plant.GetModelInstanceByName(ArmModelName(robot.model_url, robot.model_name))
+
+
 def _as_url(url_or_path: str) -> str:
     return url_or_path if "://" in url_or_path else \
         "file://" + str(pathlib.Path(url_or_path).resolve())

@@ -247,6 +247,10 @@ def test_the_split_planner_state_is_what_the_planners_own_ports_say():
                                       safety.GetOutputPort(port).Eval(safety_context))
     np.testing.assert_array_equal(SafetyPlanner.status_from_state(x),
                                   safety.GetOutputPort("status").Eval(safety_context))
+    # status = [replan_requests, evasive_onsets, faults, goal_unreachable, max_di,
+    # fault_active]: scalars 2..7 after q_c, qdot_c, forces (9 entries) and the mode (9).
+    np.testing.assert_array_equal(SafetyPlanner.status_from_state(x), x[11:17])
+    assert SafetyPlanner.state_layout(3) == (6, 3, 1, 12)
     pid = diagram.GetSubsystemByName("pid")
     np.testing.assert_array_equal(
         pid.get_input_port_desired_state().Eval(pid.GetMyContextFromRoot(context)), x[:6])

@@ -94,3 +94,21 @@ def test_given_gains_are_used_as_they_are():
     pid = diagram.GetSubsystemByName("pid")
     assert list(pid.get_Kp_vector()) == [400.0, 250.0, 100.0]
     assert list(pid.get_Kd_vector()) == [40.0, 25.0, 10.0]
+
+
+def test_auto_gains_cap_kd_inside_the_discrete_stability_bound():
+    """At a high bandwidth kd = 2 M_max w would break kd dt / M_jj < 0.5: it is capped at
+    0.4 * 0.5 * M_min / dt, and kp lowered to kd^2 / (4 M_max) (critically damped)."""
+    import numpy as np
+
+    from drake_safety.diagram import ControllerPlant, _MassMatrixDiagonalRange
+
+    scenario = LoadScenario("planar_pass", overrides=[
+        "controller.kp=[]", "controller.ki=[]", "controller.kd=[]",
+        "controller.auto_bandwidth_rad_s=2000"])
+    diagram = MakeSafetyDiagram(scenario)
+    lo, hi = _MassMatrixDiagonalRange(ControllerPlant(diagram), scenario)
+    pid = diagram.GetSubsystemByName("pid")
+    np.testing.assert_allclose(pid.get_Kd_vector(), 0.2 * lo / 1e-3, rtol=1e-12)
+    np.testing.assert_allclose(pid.get_Kp_vector(), (0.2 * lo / 1e-3) ** 2 / (4 * hi),
+                               rtol=1e-12)

@@ -162,3 +162,9 @@ def test_actuators_out_of_joint_order_are_refused(tmp_path):
     assert not np.array_equal(B, np.eye(3)), "the model's actuators did not change order"
     with pytest.raises(WorldError, match="in joint order"):
         MakeControllerPlant(plant, arm, str(path))
+
+
+def test_a_package_url_without_a_file_names_the_field():
+    with pytest.raises(ScenarioError, match="robot.model_url 'package://drake_safety/'"):
+        MakeSafetyDiagram(LoadScenario("planar_pass", overrides=[
+            "robot.model_url=package://drake_safety/"]))

@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 
-def _min_jerk(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def min_jerk(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """s(τ) and ds/dτ of the minimum-jerk profile, for τ already clipped to [0, 1]."""
     tau2 = tau * tau
     s = tau2 * tau * (10.0 - 15.0 * tau + 6.0 * tau2)
@@ -89,7 +89,7 @@ class KeyframeMotion:
     def position(self, t) -> np.ndarray:
         """p_WB(t) [m]: shape (3,) for a scalar t, t.shape + (3,) for an array."""
         shape, k, tau, _ = self._segments(t)
-        s, _ = _min_jerk(tau)
+        s, _ = min_jerk(tau)
         p = self._positions[k] + s[:, None] * self._delta(k)
         return p.reshape(shape + (3,))
 
@@ -99,6 +99,6 @@ class KeyframeMotion:
         Zero before the first and after the last keyframe, and at every keyframe.
         """
         shape, k, tau, duration = self._segments(t)
-        _, ds = _min_jerk(tau)
+        _, ds = min_jerk(tau)
         v = (ds / duration)[:, None] * self._delta(k)
         return v.reshape(shape + (3,))

@@ -42,16 +42,10 @@ import math
 
 import numpy as np
 
+from drake_safety.bodies.motion import min_jerk
+
 #: Names of the time profiles (``PersonMotionConfig.profile``).
 PROFILES = ("min_jerk", "constant")
-
-
-def min_jerk(tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """s(τ) and ds/dτ of the minimum-jerk profile, τ already clipped to [0, 1]."""
-    tau2 = tau * tau
-    s = tau2 * tau * (10.0 - 15.0 * tau + 6.0 * tau2)
-    ds = 30.0 * tau2 * (1.0 - 2.0 * tau + tau2)  # 30τ²(1 - τ)²
-    return s, ds
 
 
 def _s1(x):
@@ -119,7 +113,6 @@ class JointTrajectory:
                 per_coord[c].append((t0, t0 + duration, value[c], qe, rho))
                 value[c] = qe
                 last_end[c] = t0 + duration
-        self._q_final = value
         events = sorted({t for segs_c in per_coord for s in segs_c for t in s[:2]})
         self._events = events
         rows = len(events) + 1
@@ -167,18 +160,9 @@ class JointTrajectory:
             a.setflags(write=False)
 
     @property
-    def num_coordinates(self) -> int:
-        return self._q0.shape[1]
-
-    @property
     def event_times(self) -> list[float]:
         """Every segment start and end [s], sorted."""
         return list(self._events)
-
-    @property
-    def q_final(self) -> np.ndarray:
-        """(n,) the values after the last segment."""
-        return self._q_final.copy()
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """(q(t), q̇(t)), each (n,), for a scalar time t [s]."""
@@ -278,13 +262,6 @@ def arm_frame(f: float, a: float) -> np.ndarray:
     return np.array([[cf, -sa * sf, -ca * sf],
                      [0.0, ca, -sa],
                      [sf, sa * cf, ca * cf]])
-
-
-def forearm_direction(f: float, a: float, phi: float, theta: float) -> np.ndarray:
-    """w = R_PA (sin θ cos φ, sin θ sin φ, -cos θ): the forearm direction for elbow flexion θ
-    in the direction φ about the upper arm (φ = 0: towards A's x, the front of the arm)."""
-    st = math.sin(theta)
-    return arm_frame(f, a) @ np.array([st * math.cos(phi), st * math.sin(phi), -math.cos(theta)])
 
 
 def _nearest_angle(angle: float, reference: float) -> float:

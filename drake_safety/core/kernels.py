@@ -103,6 +103,20 @@ def _stable_argsort(keys):
 _MAX_KEYS = 64
 
 
+@_compiled(inline="always")
+def _lower_bound(sorted_keys, n, key):
+    """The first index i < n with sorted_keys[i] >= key (n if none): a binary search."""
+    lo = 0
+    hi = n
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if sorted_keys[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
 @_compiled()
 def _groups(keys):
     """Stable grouping of equal keys: (order, starts, unique keys).
@@ -120,14 +134,7 @@ def _groups(keys):
         key = keys[k]
         if k > 0 and key == keys[k - 1]:
             continue
-        lo = 0
-        hi = n_u
-        while lo < hi:
-            mid = (lo + hi) // 2
-            if unique[mid] < key:
-                lo = mid + 1
-            else:
-                hi = mid
+        lo = _lower_bound(unique, n_u, key)
         if lo < n_u and unique[lo] == key:
             continue
         if n_u == _MAX_KEYS:
@@ -158,15 +165,7 @@ def _groups(keys):
     for k in range(n):
         key = keys[k]
         if k == 0 or key != keys[k - 1]:
-            lo = 0
-            hi = n_u
-            while lo < hi:
-                mid = (lo + hi) // 2
-                if unique[mid] < key:
-                    lo = mid + 1
-                else:
-                    hi = mid
-            run_group[n_runs] = lo
+            run_group[n_runs] = _lower_bound(unique, n_u, key)
             run_start[n_runs] = k
             n_runs += 1
     run_start[n_runs] = n

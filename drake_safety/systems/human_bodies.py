@@ -200,8 +200,6 @@ class HumanBodies(LeafSystem):
         self.obstacle_geometry_ids = [[] for _ in self.body_names]
         if scene_graph is not None:  # headless runs register nothing (see Args)
             self._source_id = scene_graph.RegisterSource(source_name)
-            self.frame_ids = []
-            self.geometry_ids = []
             for i, h in enumerate(self._humans):
                 frame_id = scene_graph.RegisterFrame(self._source_id, GeometryFrame(h.name))
                 shape, X_BG = _shape_and_pose(h)
@@ -292,13 +290,13 @@ class HumanBodies(LeafSystem):
 
     def body_positions_at(self, t: float) -> np.ndarray:
         """(num_bodies, 3) reference points [m] at time t (a person: the pelvis centre)."""
-        rows = self._plain_at(t)[0] if self.motions else []
+        rows = self._plain_at(t)[0]
         rows += [m.root_position_at(t) for m in self.person_models]
         return np.array(rows, dtype=float).reshape(-1, 3)
 
     def body_velocities_at(self, t: float) -> np.ndarray:
         """(num_bodies, 3) reference point velocities [m/s] at time t."""
-        rows = self._plain_at(t)[1] if self.motions else []
+        rows = self._plain_at(t)[1]
         rows += [m.root_velocity_at(t) for m in self.person_models]
         return np.array(rows, dtype=float).reshape(-1, 3)
 
