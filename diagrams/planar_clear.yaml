@@ -4,11 +4,11 @@
 # radius 0.2 m (centres in metres, world frame):
 #   upper: stationary at (0.9, 0, 1.0), in the way of the rising arm's outer links;
 #   lower: starts at rest at (0.8, 0, -0.6) and moves 0.5 m up to (0.8, 0, -0.1), stopping
-#          halfway through the run (t = 4 s of 8 s).
-# The arm evades both and ends with every DI below DI_t; it stays further from the lower,
-# approaching obstacle (its velocity factor is higher). The goal stays out of reach behind the
-# upper obstacle, so after max_replans attempts the arm holds at the safest place
-# (summary.json: goal_unreachable).
+#          at t = 4 s.
+# The arm evades both, staying further from the lower, approaching obstacle (its velocity
+# factor is higher). Once it is calm the replanner finds a way to the goal that folds the outer
+# links under the upper obstacle (RRT-Connect, each step checked with the danger index), and
+# the arm reaches its goal (summary.json: goal_reached, replans_executed).
 name: planar_clear
 description: "Fig. 5: higher obstacle stationary, lower one rises 0.5 m; the arm clears both."
 task:
@@ -24,7 +24,7 @@ humans:
     positions: [[0.8, 0.0, -0.6], [0.8, 0.0, -0.1]]
     times: [0.0, 4.0]
 simulation:
-  duration_s: 8.0
+  duration_s: 16.0
 controller:  # the planar arm's gains (kd dt / M_jj well below 0.5 on every joint)
   kp: [400.0, 250.0, 100.0]
   ki: [0.0, 0.0, 0.0]

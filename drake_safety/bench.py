@@ -25,6 +25,8 @@ Sections (keys of the JSON ``run_benchmarks`` returns; ``format_table`` prints t
   arm and the two people of crs_two_people (conservativeness and speed).
 * ``startup``: ``python -c`` subprocesses from start to the first simulated tick of crs_fig7.
 * ``micro``: the pure-math micro-benchmarks (vectorised against loops).
+* ``replanning``: every replan request of a run of ``REPLAN_SCENARIOS``, planned again by each
+  planner (planning/planners.py) with several seeds: planning time and success.
 
 The machines this runs on are shared and noisy: comparisons are ratios of timings taken back
 to back in the same process; nothing here is asserted in the tests.
@@ -34,6 +36,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import dataclasses
 import functools
 import gc
 import json
@@ -51,7 +54,9 @@ from drake_safety.core.danger import TABLE1, danger_index
 from drake_safety.core.spheres import SphereSet, find_critical_points, find_critical_points_numpy
 
 #: The subsystems whose work is "the safety tick" (those present in the diagram are summed).
-SAFETY_SYSTEMS = ("measured_danger", "planned_danger", "safety_planner")
+SAFETY_SYSTEMS = ("safety_planner",)
+#: Scenarios whose replan requests the ``replanning`` section plans again with every planner.
+REPLAN_SCENARIOS = ("planar_clear", "planar_return", "crs_fig7", "crs_two_people")
 #: Scenarios of safety_tick and closed_loop; the first is the issue's primary.
 SCENARIOS = ("crs_two_people", "planar_clear")
 PRIMARY = SCENARIOS[0]
@@ -82,6 +87,9 @@ class _Settings:
         self.distance_configs = 100 if quick else 1000
         self.startup_runs = 2
         self.micro_repeats = 3 if quick else 7
+        self.replan_scenarios = REPLAN_SCENARIOS[:1] + REPLAN_SCENARIOS[2:3] if quick \
+            else REPLAN_SCENARIOS
+        self.replan_seeds = 2 if quick else 5
 
 
 # ------------------------------------------------------------------------------ helpers
@@ -918,6 +926,53 @@ def _bench_micro(settings: _Settings) -> dict:
 # --------------------------------------------------------------------------------- main
 
 
+def _bench_replanning(settings: _Settings) -> dict:
+    """Every replan request of a scenario's run, planned again by every planner with several
+    seeds: wall time per call (median, max) and how often each planner answers OK. A request
+    counts as solvable if any planner found a path for it with any seed (some requests have
+    none: the person is still there), so ``success_on_solvable`` compares the planners."""
+    from pydrake.systems.analysis import Simulator
+
+    from drake_safety.diagram import MakeSafetyDiagram
+    from drake_safety.planning.planners import PLANNERS
+    from drake_safety.planning.problem import PlanStatus
+    from drake_safety.scenario import LoadScenario
+
+    out = {"seeds": settings.replan_seeds, "by_scenario": {}}
+    for name in settings.replan_scenarios:
+        scenario = LoadScenario(name)
+        diagram = MakeSafetyDiagram(scenario)
+        simulator = Simulator(diagram)
+        simulator.AdvanceTo(scenario.simulation.duration_s)
+        replanner = diagram.GetSubsystemByName("replanner")
+        records = replanner.records(replanner.GetMyContextFromRoot(simulator.get_context()))
+        danger = replanner.planner.danger
+        results = {}  # planner -> [(request index, ok, seconds)]
+        for planner_name, planner_class in PLANNERS.items():
+            planner = planner_class(danger)
+            for k, record in enumerate(records):
+                problem = replanner.problem_for(record.request)
+                for seed in range(settings.replan_seeds):
+                    started = time.perf_counter()
+                    answer = planner.plan(dataclasses.replace(problem, seed=seed))
+                    results.setdefault(planner_name, []).append(
+                        (k, answer.status == PlanStatus.OK, time.perf_counter() - started))
+        solvable = {k for rows in results.values() for k, ok, _ in rows if ok}
+        entry = {"requests": len(records), "solvable_requests": len(solvable),
+                 "in_the_run": [r.answer.status.name.lower() for r in records]}
+        for planner_name, rows in results.items():
+            times = np.array([t for _, _, t in rows])
+            on_solvable = [ok for k, ok, _ in rows if k in solvable]
+            entry[planner_name] = {
+                "calls": len(rows), "ok": int(sum(ok for _, ok, _ in rows)),
+                "success_on_solvable": (float(np.mean(on_solvable)) if on_solvable
+                                        else None),
+                "median_s": float(np.median(times)) if len(times) else None,
+                "max_s": float(times.max()) if len(times) else None}
+        out["by_scenario"][name] = entry
+    return out
+
+
 def _machine() -> dict:
     try:
         from importlib.metadata import version
@@ -949,6 +1004,7 @@ def run_benchmarks(quick: bool = False) -> dict:
     results["distances"] = _bench_distances(settings)
     results["startup"] = _bench_startup(settings)
     results["micro"] = _bench_micro(settings)
+    results["replanning"] = _bench_replanning(settings)
     results["elapsed_s"] = time.perf_counter() - t0
     return _jsonable(results)
 
@@ -1023,6 +1079,17 @@ def format_table(results: dict) -> list[str]:
     for size, k in m["critical_points_kernel_vs_numpy"].items():
         add(("", f"critical_points 17 x {size}", "compiled kernel / NumPy reference",
              f"{k['kernel_us']:.1f} us / {k['numpy_us']:.0f} us ({k['speedup']:.0f}x)"))
+    rp = results.get("replanning", {"by_scenario": {}})
+    for name, e in rp["by_scenario"].items():
+        add(("replanning", f"{name} ({e['requests']} requests, {e['solvable_requests']} "
+             "solvable)", "in the run", ", ".join(e["in_the_run"]) or "-"))
+        for planner in (k for k, v in e.items() if isinstance(v, dict)):
+            p = e[planner]
+            rate = ("-" if p["success_on_solvable"] is None
+                    else f"{100 * p['success_on_solvable']:.0f} %")
+            add(("", "", f"  {planner}: OK on solvable / median / max",
+                 f"{rate} / {p['median_s']:.3f} s / {p['max_s']:.3f} s" if p["calls"]
+                 else "-"))
     head = ("section", "case", "metric", "value")
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(3)]
     mach = results["machine"]

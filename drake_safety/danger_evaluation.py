@@ -115,6 +115,18 @@ class DangerReport:
                             np.zeros((0, num_velocities)), tuple(link_names), tuple(problems))
 
 
+def WorstPerObstacle(report: DangerReport, num_obstacles: int):
+    """(DI, body region) of the worst critical point per obstacle id 0..num_obstacles-1: DI 0
+    and region -1 for an obstacle with no critical point (or DI 0: no danger, no region)."""
+    di = np.zeros(num_obstacles)
+    region = np.full(num_obstacles, -1.0)
+    for row in np.flatnonzero((report.obstacle >= 0) & (report.obstacle < num_obstacles)):
+        k = report.obstacle[row]
+        if report.di[row] > di[k]:
+            di[k], region[k] = report.di[row], report.region[row]
+    return di, region
+
+
 def MovingMass(plant) -> float:
     """Total mass of the bodies that joints move (not welded to the world) [kg]: the default
     cap on the effective mass (a point backed by the fixed base cannot be moved anyway)."""

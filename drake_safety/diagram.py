@@ -11,24 +11,27 @@ controller plant; only the simulation uses the world (and, after the run, the gr
 clearance of clearance.py, which is computed from the logs rather than by a 1 kHz system).
 
     HumanBodies --poses (only with Meshcat)--> SceneGraph --> MeshcatVisualizer
-         | true spheres --> SpherePerception --perceived--+--> DangerEvaluator "planned_danger"
-         |                                                +--> DangerEvaluator "measured_danger"
-         |                                                +--> SafetyPlanner
-    TaskPlanner --planned next [q; v]--> planned_danger      --commanded [q; v]--> PidController
-    MultibodyPlant --measured [q; v]--> measured_danger, SafetyPlanner, PID, gravity compensation
+         | true spheres --> SpherePerception --perceived SphereSet--> SafetyPlanner
+    MultibodyPlant --measured [q; v]--> SafetyPlanner, PID, gravity compensation
+    SafetyPlanner (danger at the measured state and at the plan's next or the commanded
+         state, the mode machine, the plan) --planner_state--> Demultiplexer (C++)
+         --commanded [q; v]--> PidController; the other pieces --> exported ports, loggers
+    SafetyPlanner --request--> Replanner (off the tick, 100 Hz) --answer--> SafetyPlanner
     PID + gravity compensation (InverseDynamics) --> Adder --> Saturation --> plant actuation
 
-Everything after the safety planner is Drake's C++ (PidController, InverseDynamics in
-gravity-compensation mode, Adder, Saturation): the 1 kHz Python work is the danger evaluations
-and the safety planner only. Its inputs are the safety planner's commanded state (clamped,
-never NaN: a NaN input is a fault and a controlled stop) and the plant's own state, so nothing
-non-finite enters it unless the simulated plant itself diverged (Saturation would pass a NaN
-on: it does not clamp NaN).
+Everything after the safety planner is Drake's C++ (Demultiplexer, PidController,
+InverseDynamics in gravity-compensation mode, Adder, Saturation): the 1 kHz Python work is the
+safety planner (its danger evaluations and mode logic), the perception sample and the people's
+spheres. The PID's inputs are the safety planner's commanded state (clamped, never NaN: a NaN
+input is a fault and a controlled stop) and the plant's own state, so nothing non-finite
+enters it unless the simulated plant itself diverged (Saturation would pass a NaN on: it does
+not clamp NaN).
 
 Exported output ports: measured_state, commanded_state, planned_state, mode, virtual_forces,
-status, replan_request, plan_id, max_di_measured, max_di_planned, obstacle_di (per obstacle, at
-the measured state), obstacle_region (body region of each obstacle's worst point),
-min_perceived_distance, human_positions, effort, perceived_spheres, true_spheres,
+status (SafetyPlanner.STATUS_FIELDS), planner_state, measured_summary, planned_summary,
+max_di_measured, max_di_planned, obstacle_di (per obstacle, at the measured state),
+obstacle_region (body region of each obstacle's worst point), min_perceived_distance,
+replan_request, plan_answer, human_positions, effort, perceived_spheres, true_spheres,
 measured_report, commanded_report, query_object.
 """
 
@@ -45,13 +48,17 @@ from drake_safety.bodies.robot_spheres import LoadRobotSpheres, RobotSpheres
 from drake_safety.core import kernels
 from drake_safety.core.virtual_force import VirtualForceParams
 from drake_safety.danger_evaluation import DangerEvaluation
+from drake_safety.planning.mode_machine import ModeParams
+from drake_safety.planning.planners import PLANNERS, RrtConnectPlanner
+from drake_safety.planning.problem import JointLimits as PlanningJointLimits
+from drake_safety.planning.problem import PathDanger
+from drake_safety.planning.task_plan import ActivePlan, TaskTrajectory
 from drake_safety.scenario import Scenario, ScenarioError, ScenarioSource, ValidateScenario
-from drake_safety.systems.danger_evaluator import DangerEvaluator
 from drake_safety.systems.human_bodies import HumanBodies
-from drake_safety.systems.safety_planner import Mode, SafetyPlanner
+from drake_safety.systems.replanner import Replanner
+from drake_safety.systems.safety_planner import SafetyPlanner
 from drake_safety.systems.safety_visualizer import SafetyVisualizer
 from drake_safety.systems.sphere_perception import SpherePerception
-from drake_safety.systems.task_planner import TaskPlanner
 from drake_safety.world import AddWorld, CheckOnlyArmMoves, MakeControllerPlant, WorldError
 
 
@@ -202,29 +209,30 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
     perception = add(SpherePerception(scenario.perception), "perception")
     builder.Connect(humans.true_spheres_output, perception.true_spheres_input)
 
-    task = add(TaskPlanner(scenario.task.times, scenario.task.waypoints, control_period=dt,
-                           replan_speed=scenario.task.replan_speed_rad_s), "task_planner")
-    # The look-ahead is only needed while the plan drives the arm.
-    planned = add(DangerEvaluator(evaluation(), humans.num_bodies,
-                                  active_modes=(Mode.NOMINAL,)),
-                  "planned_danger")
-    measured = add(DangerEvaluator(evaluation(), humans.num_bodies), "measured_danger")
+    n_obstacles = max(humans.num_bodies, 1)
     forces = VirtualForceParams(
         km=sf.km, damping=sf.damping, extra_damping=sf.extra_damping,
         activation=sf.threshold if sf.activation is None else sf.activation,
         min_gradient=sf.min_distance_gradient, max_acceleration=sf.max_acceleration)
+    rp = scenario.replanner
+    modes = ModeParams(threshold=sf.threshold, dt=dt, hold_time=sf.hold_time_s,
+                       blocked_time=sf.blocked_time_s, replan_timeout=rp.timeout_s,
+                       backoff_initial=rp.backoff_initial_s, backoff_cap=rp.backoff_cap_s)
+    task_trajectory = TaskTrajectory(scenario.task.times, scenario.task.waypoints)
+    initial_plan = ActivePlan.sample(task_trajectory, 0, task_trajectory.start_time(), dt)
     safety = add(SafetyPlanner(
-        evaluation(), forces, threshold=sf.threshold, q_lower=q_lower, q_upper=q_upper,
-        v_limit=v_limit * sf.velocity_limit_scale, control_period=dt, hold_time=sf.hold_time_s,
-        rest_speed=sf.rest_speed_rad_s, max_replans=sf.max_replans,
-        blocked_time=sf.blocked_time_s,
-        stale_timeout=scenario.perception.stale_timeout_s, enabled=sf.enabled),
-        "safety_planner")
+        evaluation(), forces, modes, initial_plan, q_lower=q_lower, q_upper=q_upper,
+        v_limit=v_limit * sf.velocity_limit_scale, num_obstacles=n_obstacles,
+        rest_speed=sf.rest_speed_rad_s, stale_timeout=scenario.perception.stale_timeout_s,
+        enabled=sf.enabled), "safety_planner")
+    replanner = add(MakeReplanner(scenario, evaluation(), task_trajectory,
+                                  (q_lower, q_upper, v_limit)), "replanner")
 
     c = scenario.controller
     pid = add(PidController(kp, ki, kd), "pid")
     # InverseDynamics keeps a pointer to controller_plant; the DangerEvaluations (Python
-    # objects the diagram's DangerEvaluators own) keep the plant alive as long as the diagram.
+    # objects the safety planner and the replanner own) keep the plant alive as long as the
+    # diagram.
     gravity = add(InverseDynamics(controller_plant,
                                   InverseDynamics.InverseDynamicsMode.kGravityCompensation),
                   "gravity_compensation")
@@ -233,25 +241,23 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
 
     state = plant.get_state_output_port(arm)
     perceived = perception.perceived_spheres_output
-    builder.Connect(task.planned_next_state_output, planned.state_input)
-    # The planner's state, split in C++: what the PID, the gated evaluator and the loggers read
-    # every tick costs no Python call.
-    parts = add(Demultiplexer(list(SafetyPlanner.state_layout(n))), "planner_state_split")
+    # The planner's state, split in C++: what the PID and the loggers read every tick costs
+    # no Python call.
+    layout = SafetyPlanner.state_layout(n, n_obstacles)
+    parts = add(Demultiplexer(list(layout)), "planner_state_split")
     builder.Connect(safety.planner_state_output, parts.get_input_port(0))
-    commanded_state, virtual_forces, mode = (parts.get_output_port(k) for k in range(3))
-    builder.Connect(mode, planned.mode_input)
-    builder.Connect(perceived, planned.obstacles_input)
-    builder.Connect(state, measured.state_input)
-    builder.Connect(perceived, measured.obstacles_input)
-    builder.Connect(state, task.measured_state_input)
-    builder.Connect(safety.replan_request_output, task.replan_request_input)
+    piece = {name: parts.get_output_port(k)
+             for k, name in enumerate(SafetyPlanner.LAYOUT_NAMES)}
+    summaries = {}
+    for which in ("measured", "planned"):
+        split = add(Demultiplexer([1, 1, n_obstacles, n_obstacles]), f"{which}_summary_split")
+        builder.Connect(piece[f"{which}_summary"], split.get_input_port(0))
+        summaries[which] = [split.get_output_port(k) for k in range(4)]
+    commanded_state, mode = piece["commanded_state"], piece["mode"]
     builder.Connect(state, safety.measured_state_input)
-    builder.Connect(task.planned_state_output, safety.planned_state_input)
-    builder.Connect(task.plan_id_output, safety.plan_id_input)
-    builder.Connect(task.plan_complete_output, safety.plan_complete_input)
-    builder.Connect(planned.report_output, safety.planned_report_input)
-    builder.Connect(measured.report_output, safety.measured_report_input)
     builder.Connect(perceived, safety.obstacles_input)
+    builder.Connect(safety.request_output, replanner.request_input)
+    builder.Connect(replanner.answer_output, safety.answer_input)
     builder.Connect(state, pid.get_input_port_estimated_state())
     builder.Connect(commanded_state, pid.get_input_port_desired_state())
     builder.Connect(pid.get_output_port_control(), torques.get_input_port(0))
@@ -284,25 +290,25 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
     exports = {
         "measured_state": state,
         "commanded_state": commanded_state,
-        "planned_state": task.planned_state_output,
+        "planned_state": piece["planned_state"],
         "mode": mode,
-        "virtual_forces": virtual_forces,
-        "status": safety.status_output,
-        "replan_request": safety.replan_request_output,
-        "plan_id": task.plan_id_output,
-        "max_di_measured": measured.max_danger_index_output,
-        "max_di_planned": planned.max_danger_index_output,
+        "virtual_forces": piece["virtual_forces"],
+        "status": piece["status"],
+        "max_di_measured": summaries["measured"][0],
+        "max_di_planned": summaries["planned"][0],
         "planner_state": safety.planner_state_output,
-        "measured_summary": measured.summary_output,
-        "planned_summary": planned.summary_output,
-        "obstacle_di": measured.obstacle_danger_output,
-        "obstacle_region": measured.obstacle_region_output,
-        "min_perceived_distance": measured.min_distance_output,
+        "measured_summary": piece["measured_summary"],
+        "planned_summary": piece["planned_summary"],
+        "obstacle_di": summaries["measured"][2],
+        "obstacle_region": summaries["measured"][3],
+        "min_perceived_distance": summaries["measured"][1],
+        "replan_request": safety.request_output,
+        "plan_answer": replanner.answer_output,
         "human_positions": humans.positions_output,
         "effort": limiter.get_output_port(),
         "perceived_spheres": perceived,
         "true_spheres": humans.true_spheres_output,
-        "measured_report": measured.report_output,
+        "measured_report": safety.measured_report_output,
         "commanded_report": safety.commanded_report_output,
         "query_object": scene_graph.get_query_output_port(),
     }
@@ -315,5 +321,24 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
 
 def ControllerPlant(diagram: Diagram) -> MultibodyPlant:
     """The controllers' own plant of the arm inside a ``MakeSafetyDiagram`` diagram."""
-    return diagram.GetSubsystemByName("measured_danger").evaluation.plant
+    return diagram.GetSubsystemByName("safety_planner").evaluation.plant
+
+
+def MakeReplanner(scenario: Scenario, evaluation: DangerEvaluation, task_trajectory,
+                  limits) -> Replanner:
+    """The scenario's replanner (``replanner:``): its planner, checked by ``PathDanger`` with
+    its own DangerEvaluation, for paths at ``task.replan_speed_rad_s`` (capped by the model's
+    velocity limits) and ``replanner.acceleration_limit_rad_s2``."""
+    rp = scenario.replanner
+    q_lower, q_upper, v_limit = limits
+    speed = np.minimum(scenario.task.replan_speed_rad_s, v_limit)
+    plan_limits = PlanningJointLimits(q_lower, q_upper, speed,
+                                      np.full(len(speed), rp.acceleration_limit_rad_s2))
+    danger = PathDanger(evaluation, scenario.safety.threshold, rp.danger_margin,
+                        check_step_s=rp.check_step_s)
+    planner = PLANNERS[rp.planner](danger)
+    if isinstance(planner, RrtConnectPlanner):
+        planner.max_iterations = rp.max_iterations
+    return Replanner(planner, scenario.task.waypoints[-1], plan_limits, task_trajectory,
+                     latency=rp.latency_s, poll_period=rp.poll_period_s, seed=rp.seed)
 

@@ -7,7 +7,7 @@ import pathlib
 import numpy as np
 
 from drake_safety.bodies.body_regions import region_name
-from drake_safety.systems.safety_planner import Mode
+from drake_safety.planning.mode_machine import Mode
 
 #: The PNG files WriteRunPlots writes.
 PLOT_FILES = ("joints.png", "distance.png", "danger_index.png", "tool.png", "mode.png")

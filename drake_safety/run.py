@@ -26,17 +26,15 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from drake_safety.clearance import GroundTruth
 from drake_safety.diagram import JointLimits, MakeSafetyDiagram
+from drake_safety.planning.mode_machine import Mode
 from drake_safety.scenario import Scenario
-from drake_safety.systems.safety_planner import Mode
+from drake_safety.systems.safety_planner import STATUS_FIELDS, SafetyPlanner
 from drake_safety.world import ArmInstance
 
-#: The vector ports that are logged (every control tick). Few and wide: a logger pulls its
-#: port every tick, and each Python-computed port is a Python call. ``planner_state`` (C++) and
-#: the evaluators' ``summary`` ports are split into log.npz's signals by ``SplitLogs``.
-LOGGED_PORTS = (
-    "measured_state", "planner_state", "planned_state", "measured_summary", "planned_summary",
-    "effort", "plan_id",
-)
+#: The vector ports that are logged (every control tick). Few and wide, and all of them C++
+#: (no Python call per tick): ``planner_state`` carries the commanded and planned states, the
+#: mode, the status and both danger summaries, split into log.npz's signals by ``SplitLogs``.
+LOGGED_PORTS = ("measured_state", "planner_state", "effort")
 
 #: log.npz's signals, as the logged ports are split after the run (LOGGED_PORTS' wide ones
 #: are not saved themselves).
@@ -71,10 +69,18 @@ SUMMARY_KEYS = {
     "evasive_onsets": "number of times the plan was discarded for the safety trajectory",
     "goal_reached": "final configuration within task.goal_tolerance_rad of the goal, at rest",
     "goal_error_rad": "max-norm error of the final configuration to the goal [rad]",
-    "goal_unreachable": "the arm holds at the safest place (replans exhausted, or blocked)",
+    "goal_unreachable": "at the end the arm holds at the safest place (the last replan found "
+                        "no safe path or timed out, or it is blocked)",
     "final_q": "final joint angles [rad]",
     "final_joint_speed_rad_s": "max |qdot| at the end [rad/s]",
-    "replan_requests": "replans the safety system asked the task planner for",
+    "replan_requests": "replans the safety system asked the replanner for",
+    "replans_executed": "replans answered with a path predicted safe and executed",
+    "replans_rejected": "replans answered 'no safe path' (the arm held and retried)",
+    "replans_timed_out": "replans not answered by their deadline (the arm held and retried)",
+    "planning_time_s": "wall-clock time per planning call: {max, median, calls} [s] (the "
+                       "simulation models the latency as replanner.latency_s instead)",
+    "time_to_goal_s": "time from which the arm stays within the goal tolerance to the end "
+                      "(null if it does not end there) [s]",
     "faults": "fault onsets (stale or invalid perception, NaN input)",
     "time_in_fault_s": "time spent in the fault (controlled stop) mode [s]",
     "joint_limits_respected": "measured q stayed inside the joint limits (1 mrad tolerance)",
@@ -86,11 +92,16 @@ SUMMARY_KEYS = {
 
 @dataclasses.dataclass
 class RunResult:
+    """A simulated scenario: its summary (summary.json), the logs (log.npz), the diagram, the
+    Meshcat it drew in, and the replanner's records (one ``PlanRecord`` per replan request:
+    the request, with the obstacles it was planned against, and the answer)."""
+
     scenario: Scenario
     summary: dict
     log: dict
     diagram: object
     meshcat: object | None = None
+    planning_records: tuple = ()
 
 
 def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = None,
@@ -142,30 +153,28 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
     log["true_distances"] = truth.distances(log["t"], log["measured_state"])
     log["human_positions"] = truth.positions(log["t"])
     log["ee_position"] = ToolPositions(station, scenario, log["measured_state"])
+    replanner = station.GetSubsystemByName("replanner")
+    records = replanner.records(replanner.GetMyContextFromRoot(context))
     summary = Summarize(scenario, log, plant, wall, T, station,
                         truth.closest_contact(log["t"], log["measured_state"],
-                                              log["true_distances"]))
-    return RunResult(scenario, summary, log, diagram, meshcat)
+                                              log["true_distances"]), records)
+    return RunResult(scenario, summary, log, diagram, meshcat, records)
 
 
 def SplitLogs(station, log: dict) -> None:
     """Replaces the wide logged ports by the signals of LOGGED_SIGNALS (in place)."""
-    from drake_safety.systems.safety_planner import SafetyPlanner
-
     planner = station.GetSubsystemByName("safety_planner")
-    x = log.pop("planner_state")
-    sizes = SafetyPlanner.state_layout(planner.num_joints)
-    commanded, forces, mode, _ = np.split(x, np.cumsum(sizes)[:-1], axis=1)
-    log["commanded_state"], log["virtual_forces"], log["mode"] = commanded, forces, mode
-    log["status"] = SafetyPlanner.status_from_state(x)
-    measured = station.GetSubsystemByName("measured_danger").split_summary(
-        log.pop("measured_summary"))
+    parts = planner.split_state(log.pop("planner_state"))
+    for name in ("commanded_state", "virtual_forces", "mode", "status", "planned_state"):
+        log[name] = parts[name]
+    measured = SafetyPlanner.split_summary(parts["measured_summary"])
     log["max_di_measured"] = measured["max_danger_index"]
     log["min_perceived_distance"] = measured["min_distance"]
     log["obstacle_di"] = measured["obstacle_danger_index"]
     log["obstacle_region"] = measured["obstacle_region"]
-    log["max_di_planned"] = station.GetSubsystemByName("planned_danger").split_summary(
-        log.pop("planned_summary"))["max_danger_index"]
+    log["max_di_planned"] = SafetyPlanner.split_summary(
+        parts["planned_summary"])["max_danger_index"]
+    log["plan_id"] = SafetyPlanner.status_field(parts["status"], "plan_id")[:, None]
 
 
 class RealTimeWatch:
@@ -200,7 +209,7 @@ class RealTimeWatch:
 def GroundTruthOf(station, scenario: Scenario) -> GroundTruth:
     """The post-run judge (clearance.py) of a ``MakeSafetyDiagram`` station."""
     plant = station.GetSubsystemByName("plant")
-    spheres = station.GetSubsystemByName("measured_danger").evaluation.spheres
+    spheres = station.GetSubsystemByName("safety_planner").evaluation.spheres
     return GroundTruth(plant, ArmInstance(plant, scenario.robot), spheres,
                        station.GetSubsystemByName("human_bodies"))
 
@@ -219,7 +228,7 @@ def ToolPositions(station, scenario: Scenario, measured_state) -> np.ndarray:
     """(T, 3) world position of the tool frame's origin at every logged state (after the run,
     from the world plant's kinematics: ground truth, not the controller's model)."""
     plant = station.GetSubsystemByName("plant")
-    spheres = station.GetSubsystemByName("measured_danger").evaluation.spheres
+    spheres = station.GetSubsystemByName("safety_planner").evaluation.spheres
     frame = ToolFrame(plant, scenario, spheres.body_names)
     context = plant.CreateDefaultContext()
     nq = plant.num_positions()
@@ -233,14 +242,33 @@ def ToolPositions(station, scenario: Scenario, measured_state) -> np.ndarray:
     return out
 
 
+def _planning_times(records) -> dict:
+    times = [r.answer.planning_time_s for r in records]
+    return {"max": float(max(times)) if times else None,
+            "median": float(np.median(times)) if times else None, "calls": len(times)}
+
+
+def _time_to_goal(t, q, goal, tolerance: float):
+    """The time from which q stays within ``tolerance`` of the goal to the end, or None."""
+    near = np.abs(q - goal).max(axis=1) <= tolerance
+    if not len(near) or not near[-1]:
+        return None
+    away = np.flatnonzero(~near)
+    return float(t[away[-1] + 1]) if len(away) else float(t[0])
+
+
+_STATUS = {name: k for k, name in enumerate(STATUS_FIELDS)}
+
+
 def _finite_or_none(x):
     return None if isinstance(x, float) and not math.isfinite(x) else x
 
 
 def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: float,
-              station, closest=(None, None)) -> dict:
+              station, closest=(None, None), planning_records=()) -> dict:
     """The summary.json dict (keys in SUMMARY_KEYS) from the logs; ``closest`` is the
-    (obstacle, region) of the smallest ground-truth distance (GroundTruth.closest_contact)."""
+    (obstacle, region) of the smallest ground-truth distance (GroundTruth.closest_contact);
+    ``planning_records`` the replanner's answers (Replanner.records)."""
     from drake_safety.bodies.body_regions import region_name
 
     names = list(station.GetSubsystemByName("human_bodies").body_names)
@@ -286,6 +314,11 @@ def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: 
         "final_q": q[-1].tolist(),
         "final_joint_speed_rad_s": final_speed,
         "replan_requests": int(status[-1, 0]),
+        "replans_executed": int(status[-1, _STATUS["replans_executed"]]),
+        "replans_rejected": int(status[-1, _STATUS["replans_rejected"]]),
+        "replans_timed_out": int(status[-1, _STATUS["replans_timed_out"]]),
+        "planning_time_s": _planning_times(planning_records),
+        "time_to_goal_s": _time_to_goal(log["t"], q, goal, scenario.task.goal_tolerance_rad),
         "faults": int(status[-1, 2]),
         "time_in_fault_s": float((mode == Mode.FAULT).sum() * dt),
         "joint_limits_respected": bool(((q >= lower - 1e-3) & (q <= upper + 1e-3)).all()),

@@ -21,6 +21,7 @@ from pydrake.multibody.parsing import ModelDirective
 from drake_safety.bodies.body_regions import region_weight_table
 from drake_safety.bodies.person import PersonConfig, validate_person
 from drake_safety.core.danger import DangerParams
+from drake_safety.planning.planners import PLANNERS
 
 
 class _Loader(yaml.SafeLoader):
@@ -109,8 +110,8 @@ class TaskConfig:
     )
     times: list[float] = field(default_factory=lambda: [0.0, 4.0])
     goal_tolerance_rad: float = 0.02
-    #: Peak joint speed of a replanned trajectory [rad/s] (task_planner.py: a rest-to-rest
-    #: cubic lasting 1.5 x max joint distance / this).
+    #: Peak joint speed of a replanned trajectory [rad/s] (planning/problem.py: its segments
+    #: are timed so that no joint goes faster; capped by the model's velocity limits).
     replan_speed_rad_s: float = 0.5
 
 
@@ -189,9 +190,6 @@ class SafetyConfig:
     hold_time_s: float = 0.5
     #: Joint speed below which the arm counts as at rest [rad/s].
     rest_speed_rad_s: float = 0.02
-    #: Evade-then-replan attempts (since the task last completed) before holding at the
-    #: safest place and reporting the goal unreachable (no livelock).
-    max_replans: int = 3
     #: At rest this long with DI still above DI_t = blocked: hold, goal unreachable [s].
     blocked_time_s: float = 2.0
     #: A factor on DI per ISO/TS 15066 body region (bodies/body_regions.py), e.g.
@@ -202,6 +200,42 @@ class SafetyConfig:
     def danger_params(self) -> DangerParams:
         return DangerParams(self.d_min, self.d_max, self.v_min, self.v_max, self.i_max,
                             self.threshold)
+
+
+@dataclasses.dataclass
+class ReplannerConfig:
+    """The danger-aware replanner (planning/, systems/replanner.py) and its protocol.
+
+    After an evasion, once the arm has been calm for ``safety.hold_time_s``, the safety planner
+    requests a plan from where the arm holds to the goal; the replanner answers with a path
+    predicted safe (DI <= danger_margin x DI_t along it, at its own speed, against the obstacles
+    as last perceived moved on at their velocity), "no safe path" or "timed out".
+    """
+
+    #: ``rrt_connect`` (tries the direct line first) or ``direct`` (the straight line only).
+    planner: str = "rrt_connect"
+    #: Modelled planning latency, in simulated time: the answer comes this long after the
+    #: request (the arm holds meanwhile) [s].
+    latency_s: float = 0.2
+    #: The safety side waits this long for an answer, then holds and retries [s].
+    timeout_s: float = 1.0
+    #: After "no safe path" or a timeout: wait this long before asking again, doubling up to
+    #: ``backoff_cap_s`` (reset when a plan is executed) [s].
+    backoff_initial_s: float = 0.5
+    backoff_cap_s: float = 4.0
+    #: How often the replanner reads its request input [s].
+    poll_period_s: float = 0.01
+    #: Joint acceleration limit of planned paths [rad/s^2] (their peak speed is
+    #: ``task.replan_speed_rad_s``, capped by the model's velocity limits).
+    acceleration_limit_rad_s2: float = 2.0
+    #: A plan is predicted safe while DI <= danger_margin x safety.threshold along it.
+    danger_margin: float = 0.7
+    #: Time step of the dense danger check of a planned trajectory [s].
+    check_step_s: float = 0.005
+    #: RRT-Connect: tree-growing iterations before "no safe path".
+    max_iterations: int = 1500
+    #: Seed of the sampling planner (each request adds its id): runs are deterministic.
+    seed: int = 0
 
 
 @dataclasses.dataclass
@@ -260,6 +294,7 @@ class Scenario:
     people: list[PersonConfig] = field(default_factory=list)
     perception: PerceptionConfig = field(default_factory=PerceptionConfig)
     safety: SafetyConfig = field(default_factory=SafetyConfig)
+    replanner: ReplannerConfig = field(default_factory=ReplannerConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
     simulation: SimulationConfig = field(default_factory=SimulationConfig)
     visualization: VisualizationConfig = field(default_factory=VisualizationConfig)
@@ -525,7 +560,22 @@ def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | N
              f"must be <= safety.threshold ({sf.threshold}): points between the two would "
              "trigger evasion but never push the arm")
     _require(sf.velocity_limit_scale <= 1.0, where, "safety.velocity_limit_scale", "must be <= 1")
-    _require(sf.max_replans >= 0, where, "safety.max_replans", "must be >= 0")
+    r = s.replanner
+    _require(r.planner in PLANNERS, where, "replanner.planner",
+             f"must be one of {sorted(PLANNERS)}, got {r.planner!r}")
+    for name in ("latency_s", "timeout_s", "backoff_initial_s", "backoff_cap_s",
+                 "poll_period_s", "acceleration_limit_rad_s2", "danger_margin",
+                 "check_step_s"):
+        v = getattr(r, name)
+        low_ok = v >= 0 if name == "latency_s" else v > 0
+        _require(_finite([v]) and low_ok, where, f"replanner.{name}",
+                 f"must be {'>= 0' if name == 'latency_s' else '> 0'}, got {v}")
+    _require(r.danger_margin <= 1.0, where, "replanner.danger_margin",
+             "must be <= 1 (a plan is predicted safe below danger_margin * safety.threshold)")
+    _require(r.backoff_initial_s <= r.backoff_cap_s, where, "replanner.backoff_cap_s",
+             f"must be >= replanner.backoff_initial_s ({r.backoff_initial_s})")
+    _require(r.max_iterations > 0, where, "replanner.max_iterations", "must be > 0")
+    _require(r.seed >= 0, where, "replanner.seed", "must be >= 0")
     try:
         region_weight_table(sf.region_weights)
     except ValueError as e:

@@ -22,9 +22,10 @@ from drake_safety.scenario import LoadScenario
 PATH = pathlib.Path(__file__).resolve().parent / "data" / "reference_summaries.json"
 #: The summary keys a reference keeps.
 KEYS = ("collision", "min_distance_m", "evasive_onsets", "goal_reached", "goal_unreachable",
-        "replan_requests", "faults")
+        "replan_requests", "replans_executed", "replans_rejected", "faults")
 #: Without safety the runs are cut short (the contact, if any, happens within this time).
 NO_SAFETY_DURATION_S = {"planar_clear": 4.0, "planar_pass": 3.0, "planar_blocked": 4.0,
+                        "planar_return": 3.0,
                         "crs_fig7": 4.0, "crs_two_people": 4.0, "crs_singularity": 4.0,
                         "crs_walkby": 4.0}
 

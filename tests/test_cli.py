@@ -81,8 +81,8 @@ def test_run_bad_input_is_a_clear_error(tmp_path, capsys):
 def test_diagram_writes_graphviz(tmp_path):
     assert main(["diagram", "planar_clear", "--out", str(tmp_path / "d.dot")]) == 0
     dot = (tmp_path / "d.dot").read_text()
-    for name in ("safety_planner", "planned_danger", "measured_danger", "human_bodies",
-                 "perception", "pid", "task_planner"):
+    for name in ("safety_planner", "replanner", "human_bodies", "perception", "pid",
+                 "gravity_compensation", "planner_state_split"):
         assert name in dot
 
 

@@ -208,52 +208,36 @@ def test_a_gated_evaluator_evaluates_only_in_its_modes(plant, spheres):
         assert len(report) == 0 and report.valid and report.max_di == 0.0
 
 
-def test_the_planned_evaluator_reads_the_safety_planners_mode():
-    """Wiring: planned_danger is gated by safety_planner.mode and sees the planned next state;
-    measured_danger sees the plant's state, ungated."""
-    diagram = MakeSafetyDiagram(LoadScenario("planar_pass"))
-    planned = diagram.GetSubsystemByName("planned_danger")
-    measured = diagram.GetSubsystemByName("measured_danger")
-    safety = diagram.GetSubsystemByName("safety_planner")
-    task = diagram.GetSubsystemByName("task_planner")
-    world = diagram.GetSubsystemByName("plant")
-    connections = {
-        (dst.get_name(), dst.get_input_port(i).get_name()):
-        (src.get_name(), src.get_output_port(o).get_name())
-        for (dst, i), (src, o) in diagram.connection_map().items()}
-    assert connections[("planned_danger", "mode")] == ("planner_state_split", "y2")
-    assert connections[("planner_state_split", "u0")] == ("safety_planner", "planner_state")
-    assert connections[("planned_danger", "state")] == (task.get_name(), "planned_next_state")
-    assert connections[("measured_danger", "state")][0] == world.get_name()
-    assert measured.mode_input is None and planned.mode_input is not None
-    assert connections[("safety_planner", "planned_report")] == ("planned_danger", "report")
-    assert connections[("safety_planner", "measured_report")] == ("measured_danger", "report")
-    assert safety.num_joints == 3
-
-
-def test_the_split_planner_state_is_what_the_planners_own_ports_say():
-    """The C++ Demultiplexer of planner_state gives the PID, the gated evaluator and the logs
-    exactly what the planner's commanded_state / virtual_forces / mode / status ports give."""
-    from drake_safety.systems.safety_planner import SafetyPlanner
+def test_the_split_planner_state_gives_each_export_its_slice():
+    """The C++ Demultiplexers of planner_state give the PID and the exported ports exactly
+    their slices of the planner's state (offsets written out by hand for n = 3, K = 1:
+    commanded 0-5, forces 6-8, mode 9, status 10-21, planned 22-27, measured summary 28-31
+    = [max DI, min distance, DI, region], planned summary 32-35)."""
+    from drake_safety.systems.safety_planner import STATUS_FIELDS, SafetyPlanner
 
     diagram = MakeSafetyDiagram(LoadScenario("planar_pass"))
     context = diagram.CreateDefaultContext()
     safety = diagram.GetSubsystemByName("safety_planner")
-    x = np.arange(3 * 3 + 13, dtype=float) * 0.1  # a made-up planner state
-    safety_context = safety.GetMyMutableContextFromRoot(context)
-    safety_context.SetDiscreteState(x)
-    for port in ("commanded_state", "virtual_forces", "mode"):
-        np.testing.assert_array_equal(diagram.GetOutputPort(port).Eval(context),
-                                      safety.GetOutputPort(port).Eval(safety_context))
-    np.testing.assert_array_equal(SafetyPlanner.status_from_state(x),
-                                  safety.GetOutputPort("status").Eval(safety_context))
-    # status = [replan_requests, evasive_onsets, faults, goal_unreachable, max_di,
-    # fault_active]: scalars 2..7 after q_c, qdot_c, forces (9 entries) and the mode (9).
-    np.testing.assert_array_equal(SafetyPlanner.status_from_state(x), x[11:17])
-    assert SafetyPlanner.state_layout(3) == (6, 3, 1, 12)
+    assert len(STATUS_FIELDS) == 12
+    assert SafetyPlanner.state_layout(3, 1) == (6, 3, 1, 12, 6, 4, 4)
+    x = np.arange(36, dtype=float) * 0.1  # a made-up planner state
+    safety.GetMyMutableContextFromRoot(context).SetDiscreteState(x)
+    expected = {"commanded_state": x[0:6], "virtual_forces": x[6:9], "mode": x[9:10],
+                "status": x[10:22], "planned_state": x[22:28], "measured_summary": x[28:32],
+                "max_di_measured": x[28:29], "min_perceived_distance": x[29:30],
+                "obstacle_di": x[30:31], "obstacle_region": x[31:32],
+                "planned_summary": x[32:36], "max_di_planned": x[32:33], "planner_state": x}
+    for port, value in expected.items():
+        np.testing.assert_array_equal(diagram.GetOutputPort(port).Eval(context), value,
+                                      err_msg=port)
     pid = diagram.GetSubsystemByName("pid")
     np.testing.assert_array_equal(
         pid.get_input_port_desired_state().Eval(pid.GetMyContextFromRoot(context)), x[:6])
+    parts = safety.split_state(x)
+    for name, value in expected.items():
+        if name in parts:
+            np.testing.assert_array_equal(parts[name], value)
+    assert SafetyPlanner.status_field(x[10:22], "plan_id") == x[10 + 10]
 
 
 def test_the_summary_port_carries_the_four_signals(plant, spheres):

@@ -11,8 +11,8 @@ import pytest
 from conftest import assert_reproduces_reference
 
 from drake_safety.diagram import ControllerPlant
+from drake_safety.planning.mode_machine import Mode
 from drake_safety.scenario import LoadScenario
-from drake_safety.systems.safety_planner import Mode
 
 
 def _evasion(log):
@@ -40,7 +40,18 @@ def test_fig7_the_arm_moves_up_and_away_from_the_person(runs):
     horizontal = np.linalg.norm(ee[:, :2] - person, axis=1)
     assert horizontal[end] > horizontal[start] + 0.3
     # He lowers his hands and steps back: the arm replans and completes its task.
-    assert s["goal_reached"] and s["replan_requests"] >= 1
+    assert s["goal_reached"] and s["replans_executed"] >= 1
+    assert s["time_to_goal_s"] > 7.0  # not before he has stepped back (t = 7-8.2 s)
+    # While he stands there with his hands up no path is safe: the arm holds (HOLDING,
+    # goal unreachable while it lasts) and asks again after a back-off, then goes on.
+    assert s["replans_rejected"] >= 1
+    mode = log["mode"][:, 0].round()
+    holding = np.flatnonzero(mode == Mode.HOLDING)
+    assert holding.size and (mode[holding[-1]:] == Mode.NOMINAL).sum() > 0
+    unreachable = log["status"][:, 3]
+    assert unreachable[holding].max() == 1.0 and unreachable[-1] == 0.0
+    requests = np.flatnonzero(np.diff(log["status"][:, 0]) > 0) + 1
+    assert np.diff(log["t"][requests]).min() >= r.scenario.replanner.backoff_initial_s - 1e-9
     assert s["joint_limits_respected"] and s["max_effort_fraction"] <= 1.0
 
 
@@ -67,6 +78,8 @@ def test_two_people_opposing_forces_no_collision_no_oscillation(runs):
     still = (t > 4.0) & (t < 6.0)
     assert (np.diff(np.sign(v[still, 0][np.abs(v[still, 0]) > 1e-3])) != 0).sum() <= 2
     assert np.abs(v[(t > 5.0) & (t < 6.0)]).max() < 0.2
+    # Once they lower their hands and step back, a checked plan takes the arm to its goal.
+    assert s["goal_reached"] and s["replans_executed"] >= 1 and not s["goal_unreachable"]
 
 
 def test_two_people_without_safety_collide(runs):
@@ -86,13 +99,14 @@ def test_singularity_finite_everywhere(runs):
     assert (near & (mode == Mode.EVASIVE)).any()
     # Effective inertias and forces stay finite at the singular configuration itself.
     station = r.diagram.GetSubsystemByName("station")
-    evaluation = station.GetSubsystemByName("measured_danger")._evaluation
+    evaluation = station.GetSubsystemByName("safety_planner").evaluation
     k = int(np.argmax(near & (mode == Mode.EVASIVE)))
     humans = station.GetSubsystemByName("human_bodies")
     report = evaluation.evaluate(q[k], log["measured_state"][k, 6:],
                                  humans.true_spheres_at(float(log["t"][k])))
     assert len(report) and np.isfinite(report.effective_mass).all()
     assert np.isfinite(report.di).all() and np.isfinite(log["virtual_forces"]).all()
+    assert s["goal_reached"] and s["replans_executed"] >= 1  # he steps back: it completes
 
 
 def test_singularity_without_safety_collides(runs):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -232,6 +233,50 @@ def test_never_nan_for_extreme_finite_velocity():
     assert math.isfinite(danger_index(0.5, 1e200, 1e300, TABLE1))
 
 
+def test_extreme_finite_inputs_raise_no_floating_point_warning():
+    """At 1 kHz a warning per tick would flood the log: extreme but finite inputs are clipped
+    or capped without any RuntimeWarning (overflow of the product is expected and handled)."""
+    d = np.array([-1e300, 0.0, 0.5, 1e300])[:, None]
+    v = np.array([-1e300, 0.0, 1e300])[None, :]
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        fv = velocity_factor(v, TABLE1)
+        di = danger_index(d, v, 1e300, TABLE1)
+    # f_V = 0 below V_min; f_V(0) = (0.2 / 1.2)^2 = 1/36; f_V(v >= 1e6) = (1e6 + 0.2)^2 / 1.44
+    np.testing.assert_allclose(fv, [[0.0, 1.0 / 36.0, (1e6 + 0.2) ** 2 / 1.44]], rtol=1e-12)
+    # f_D(0.5) = 0.36: DI = 0.36 / 36 * 1e300 = 1e298 ; beyond D_max or below V_min: 0
+    assert di[2, 1] == pytest.approx(1e298, rel=1e-12)
+    np.testing.assert_array_equal(di[3], 0.0)
+    np.testing.assert_array_equal(di[:, 0], 0.0)
+    # at contact, closing fast, with 1e300 kg: 6.4e5 * 6.9e11 * 1e300 overflows: capped
+    assert di[0, 2] == di[1, 2] == np.finfo(float).max
+
+
+def test_overflowing_factor_never_meets_a_zero_one():
+    """DI is 0 wherever one factor is 0, even when another factor overflows to inf (where the
+    product would be 0 * inf = NaN), and the largest float where all three are non-zero."""
+    tiny_floor = TABLE1.replace(d_floor=1e-200)  # f_D(contact) = 0.64 (1e200 - 1.25)^2 = inf
+    tiny_i_max = TABLE1.replace(i_max=1e-300)  # f_I(1e10 kg) = 1e310 = inf
+    with np.errstate(over="ignore", invalid="ignore"):  # the factors themselves overflow
+        assert distance_factor(0.0, tiny_floor) == math.inf
+        assert inertia_factor(1e10, tiny_i_max) == math.inf
+        # f_D = inf, f_V = 0 (v < V_min)
+        assert danger_index(0.0, -1.0, 1.0, tiny_floor) == 0.0
+        # f_D = inf, f_I = 0
+        assert danger_index(0.0, 1.0, 0.0, tiny_floor) == 0.0
+        # f_D = 0 (d > D_max), f_I = inf
+        assert danger_index(1.0, 1.0, 1e10, tiny_i_max) == 0.0
+        # f_V = 0, f_I = inf
+        assert danger_index(0.5, -1.0, 1e10, tiny_i_max) == 0.0
+        # all three non-zero, one infinite: capped
+        assert danger_index(0.0, 1.0, 1.0, tiny_floor) == np.finfo(float).max
+        assert danger_index(0.5, 1.0, 1e10, tiny_i_max) == np.finfo(float).max
+        # f_D and f_V finite (6.4e299, 6.9e11) but their product overflows; f_I = 0
+        huge_fd = TABLE1.replace(d_floor=1e-150)
+        assert danger_index(0.0, 1e6, 0.0, huge_fd) == 0.0
+        assert danger_index(0.0, 1e6, 1.0, huge_fd) == np.finfo(float).max
+
+
 # --------------------------------------------------------------------------- NaN
 
 @pytest.mark.parametrize("func", [distance_factor, velocity_factor, inertia_factor])
@@ -247,6 +292,21 @@ def test_danger_index_nan_input_raises(which):
     args[which] = math.nan
     with pytest.raises(ValueError, match="NaN"):
         danger_index(*args, TABLE1)
+
+
+@pytest.mark.parametrize("which, name", [(0, "distance d"), (1, "approach velocity v"),
+                                         (2, "effective inertia")])
+def test_danger_index_error_names_the_bad_input(which, name):
+    """danger_index takes three inputs: its error starts by saying which one is bad."""
+    args = [0.5, 0.1, 1.0]
+    args[which] = math.nan
+    with pytest.raises(ValueError, match=rf"^{name} contains NaN"):
+        danger_index(*args, TABLE1)
+    with pytest.raises(ValueError, match=r"^approach velocity v is \+inf"):
+        danger_index(0.5, math.inf, 1.0, TABLE1)
+    for bad_inertia in (-1.0, math.inf):
+        with pytest.raises(ValueError, match=r"^effective inertia must be finite and >= 0"):
+            danger_index(0.5, 0.1, bad_inertia, TABLE1)
 
 
 # --------------------------------------------------------------------------- vectorisation
@@ -279,6 +339,21 @@ def test_vectorised_matches_scalar(p, d, v, i):
             assert di[a, b] == pytest.approx(danger_index(dd, vv, i, p), rel=1e-12, abs=0.0)
             if a == 0:
                 assert fv[b] == pytest.approx(velocity_factor(vv, p), rel=1e-12, abs=0.0)
+
+
+def test_single_precision_inputs_are_computed_in_double():
+    """float32 readings (exactly representable values here) give the float64 factors of the
+    hand calculation of test_factor_values_by_hand_table1, not float32-rounded ones."""
+    d, v, i = np.float32([0.5, 0.25]), np.float32([0.0, 0.5]), np.float32([2.0, 0.5])
+    fd, fv, fi = distance_factor(d, TABLE1), velocity_factor(v, TABLE1), inertia_factor(i, TABLE1)
+    di = danger_index(d, v, i, TABLE1)
+    for value in (fd, fv, fi, di):
+        assert value.dtype == np.float64
+    # f_D: 0.64 (2 - 1.25)^2 = 0.36, 0.64 (4 - 1.25)^2 = 4.84 ; f_V: (0.2/1.2)^2, (0.7/1.2)^2
+    np.testing.assert_allclose(fd, [0.36, 4.84], rtol=1e-14)
+    np.testing.assert_allclose(fv, [1.0 / 36.0, 0.49 / 1.44], rtol=1e-14)
+    np.testing.assert_allclose(fi, [2.0, 0.5], rtol=0)
+    np.testing.assert_allclose(di, [0.36 / 36.0 * 2.0, 4.84 * 0.49 / 1.44 * 0.5], rtol=1e-14)
 
 
 def test_vectorised_list_input_and_inertia_array():
@@ -317,6 +392,12 @@ def test_params_v_min_not_below_v_max(v_min, v_max):
     with pytest.raises(ValueError, match=r"DangerParams\.v_m(in|ax)\b") as info:
         DangerParams(**{**GOOD, "v_min": v_min, "v_max": v_max})
     assert "v_min" in str(info.value)
+
+
+def test_params_v_min_equal_to_v_max_rejected():
+    # both negative, so only the v_min < v_max check can refuse it (k_V = 1 / 0^2 otherwise)
+    with pytest.raises(ValueError, match=r"DangerParams\.v_max\b"):
+        DangerParams(**{**GOOD, "v_min": -0.5, "v_max": -0.5})
 
 
 @pytest.mark.parametrize("v_min", [0.0, 0.1])

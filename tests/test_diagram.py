@@ -7,15 +7,35 @@ import pytest
 from drake_safety.diagram import MakeSafetyDiagram
 from drake_safety.scenario import LoadScenario, ScenarioError
 
-SUBSYSTEMS = {"plant", "scene_graph", "human_bodies", "perception", "task_planner",
-              "planned_danger", "measured_danger", "safety_planner", "pid",
-              "gravity_compensation", "torque_sum", "effort_limiter"}
+SUBSYSTEMS = {"plant", "scene_graph", "human_bodies", "perception", "replanner",
+              "safety_planner", "planner_state_split", "measured_summary_split",
+              "planned_summary_split", "pid", "gravity_compensation", "torque_sum",
+              "effort_limiter"}
 EXPORTS = {"measured_state", "commanded_state", "planned_state", "mode", "virtual_forces",
-           "status", "replan_request", "plan_id", "max_di_measured", "max_di_planned",
+           "status", "replan_request", "plan_answer", "max_di_measured", "max_di_planned",
            "obstacle_di", "obstacle_region", "planner_state", "measured_summary", "planned_summary",
            "min_perceived_distance", "human_positions", "effort",
            "perceived_spheres", "true_spheres", "measured_report", "commanded_report",
            "query_object"}
+
+#: (input system, input port) <- (output system, output port): the safety loop's wiring.
+WIRING = {
+    ("safety_planner", "measured_state"): ("plant", "planar_3dof_state"),
+    ("safety_planner", "obstacles"): ("perception", "perceived_spheres"),
+    ("safety_planner", "answer"): ("replanner", "answer"),
+    ("replanner", "request"): ("safety_planner", "request"),
+    ("perception", "true_spheres"): ("human_bodies", "true_spheres"),
+    ("planner_state_split", "u0"): ("safety_planner", "planner_state"),
+    ("pid", "desired_state"): ("planner_state_split", "y0"),  # commanded [q; v]
+    ("pid", "estimated_state"): ("plant", "planar_3dof_state"),
+    ("gravity_compensation", "estimated_state"): ("plant", "planar_3dof_state"),
+    ("torque_sum", "u0"): ("pid", "control"),
+    ("torque_sum", "u1"): ("gravity_compensation", "generalized_force"),
+    ("effort_limiter", "u0"): ("torque_sum", "sum"),
+    ("plant", "planar_3dof_actuation"): ("effort_limiter", "y0"),
+    ("measured_summary_split", "u0"): ("planner_state_split", "y5"),
+    ("planned_summary_split", "u0"): ("planner_state_split", "y6"),
+}
 
 
 def test_named_subsystems_and_exported_ports():
@@ -24,9 +44,67 @@ def test_named_subsystems_and_exported_ports():
     assert SUBSYSTEMS <= names
     exported = {diagram.get_output_port(i).get_name() for i in range(diagram.num_output_ports())}
     assert exported == EXPORTS
-    # A script can reach in: the safety planner is wired to the task planner's plan id.
-    planner = diagram.GetSubsystemByName("safety_planner")
-    assert planner.GetInputPort("plan_complete").size() == 1
+
+
+def test_the_safety_loop_is_wired_as_drawn():
+    """Every connection of the loop, by name (a swapped or missing wire fails here)."""
+    diagram = MakeSafetyDiagram(LoadScenario("planar_pass"))
+    wires = {(s.get_name(), s.get_input_port(i).get_name()):
+             (s2.get_name(), s2.get_output_port(o).get_name())
+             for (s, i), (s2, o) in diagram.connection_map().items()}
+    for sink, source in WIRING.items():
+        assert wires.get(sink) == source, sink
+    # the commanded state is the first 2n entries of the planner's state (state_layout)
+    split = diagram.GetSubsystemByName("planner_state_split")
+    assert split.get_output_port(0).size() == 6
+
+
+def test_each_danger_summary_is_taken_at_the_state_it_is_named_for(tmp_path):
+    """In the diagram, the measured summary is the DI at the measured state and the planned one
+    at the plan's next state (the one-step-ahead trigger), checked against an independent
+    DangerEvaluation on the logs. A logger samples before the tick's updates, so row k holds
+    the planner's result of tick k-1: from the measured state of row k-1, and the plan at
+    t_(k-1) + dt, which is the planned state of row k+1 (row k holds the plan at t_(k-1))."""
+    import numpy as np
+    import yaml
+
+    from drake_safety.danger_evaluation import DangerEvaluation
+    from drake_safety.diagram import ControllerPlant, LoadArmSpheres
+    from drake_safety.resources import resolve_scenario_path
+    from drake_safety.run import SimulateScenario
+
+    data = yaml.safe_load(resolve_scenario_path("planar_pass").read_text())
+    data["humans"][0].update(positions=[[0.75, 0.0, 0.75]], times=[0.0])  # standing still
+    (tmp_path / "still.yaml").write_text(yaml.safe_dump(data))
+    scenario = LoadScenario(tmp_path / "still.yaml")
+    result = SimulateScenario(scenario, duration=0.6)
+    log = result.log
+    station = result.diagram.GetSubsystemByName("station")
+    obstacles = station.GetSubsystemByName("human_bodies").true_spheres_output.Eval(
+        station.GetSubsystemByName("human_bodies").GetMyContextFromRoot(
+            result.diagram.CreateDefaultContext()))
+    sf = scenario.safety
+    reference = DangerEvaluation(ControllerPlant(station), LoadArmSpheres(scenario, "test"),
+                                 sf.danger_params(), sf.effective_mass_cap_kg)
+    nominal = np.flatnonzero(log["mode"][:, 0] == 0)
+    rows = [k for k in range(2, len(log["t"]) - 1) if k in set(nominal) and k - 1 in set(nominal)]
+    assert len(rows) > 100
+    measured_di = [reference.evaluate(log["measured_state"][k - 1, :3],
+                                      log["measured_state"][k - 1, 3:], obstacles).max_di
+                   for k in rows]
+    planned_di = [reference.evaluate(log["planned_state"][k + 1, :3],
+                                     log["planned_state"][k + 1, 3:], obstacles).max_di
+                  for k in rows]
+    assert max(planned_di) > 0.05  # the arm comes near the obstacle
+    np.testing.assert_allclose(log["max_di_measured"][rows, 0], measured_di, rtol=1e-9,
+                               atol=1e-12)
+    np.testing.assert_allclose(log["max_di_planned"][rows, 0], planned_di, rtol=1e-9,
+                               atol=1e-12)
+    # ... and not at the other states: the plan's current state gives other numbers
+    current = [reference.evaluate(log["planned_state"][k, :3],
+                                  log["planned_state"][k, 3:], obstacles).max_di
+               for k in rows]
+    assert np.abs(np.asarray(current) - log["max_di_planned"][rows, 0]).max() > 1e-4
 
 
 @pytest.mark.parametrize("override, field", [

@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from drake_safety.planning.mode_machine import Mode
 from drake_safety.run import SimulateScenario
 from drake_safety.scenario import LoadScenario
-from drake_safety.systems.safety_planner import Mode
 
 
 @pytest.fixture(scope="module")
@@ -39,20 +39,24 @@ def test_recovers_after_the_fault_and_completes_the_task(dropout_run):
     after = log["mode"][log["t"] > 1.0, 0]
     assert (after != Mode.FAULT).all()
     assert not s["collision"]
-    # The task resumes: a replan from where the arm stopped, then the evasion of the person,
-    # then the goal.
+    # The task resumes: after the stop the arm is evasive (the person is coming), then a plan
+    # from where it stands, checked safe, takes it to the goal.
+    mode = log["mode"][:, 0]
+    recovered = np.flatnonzero(mode[:-1] == Mode.FAULT)[-1] + 1
+    assert mode[recovered] == Mode.EVASIVE
+    assert (mode[recovered:] == Mode.NOMINAL).any()
     assert s["goal_reached"] and not s["goal_unreachable"]
-    assert s["replan_requests"] >= 2 and s["evasive_onsets"] >= 1
+    assert s["replans_executed"] >= 1
 
 
-def test_repeated_faults_do_not_use_up_the_replans():
-    """Five short dropouts (more than max_replans = 3): each recovery replans, none counts
-    against the livelock bound, and the task still completes."""
+def test_repeated_faults_still_complete_the_task():
+    """Five short dropouts: each stops the arm, each recovery gets a new plan once calm, and
+    the task still completes."""
     windows = [[0.3, 0.4], [0.6, 0.7], [2.0, 2.1], [5.0, 5.1], [6.0, 6.1]]
     scenario = LoadScenario("planar_pass", overrides=[f"perception.dropouts={windows}"])
     s = SimulateScenario(scenario).summary
     assert s["faults"] == 5
-    assert s["replan_requests"] > scenario.safety.max_replans
+    assert s["replans_executed"] >= 2
     assert s["goal_reached"] and not s["goal_unreachable"] and not s["collision"]
 
 

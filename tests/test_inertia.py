@@ -7,10 +7,12 @@ import math
 import numpy as np
 import pytest
 
+from drake_safety.core import inertia, kernels
 from drake_safety.core.inertia import (
     DEFAULT_EFFECTIVE_MASS_CAP_KG,
     effective_mass,
     effective_masses,
+    effective_masses_numpy,
 )
 
 # --------------------------------------------------------------------------- single rod
@@ -39,6 +41,20 @@ def test_single_rod_perpendicular_is_capped(u):
 def test_point_on_joint_axis_is_capped():
     # r = 0: the point does not move at all
     assert effective_mass(np.zeros((3, 1)), np.array([[1.0]]), [0, 1, 0], cap=42.0) == 42.0
+
+
+def test_cap_below_one_kilogram():
+    # any cap > 0 is valid: I / r^2 = 0.01 / 0.25 = 0.04 kg stays, 1 / 0.25 = 4 kg is capped
+    J = np.array([[0.0], [0.5], [0.0]])
+    assert effective_mass(J, np.array([[0.01]]), [0, 1, 0], cap=0.25) == pytest.approx(0.04)
+    assert effective_mass(J, np.array([[1.0]]), [0, 1, 0], cap=0.25) == 0.25
+
+
+def test_integer_and_list_inputs():
+    # a hand-written Jacobian and mass matrix: I / r^2 = 8 / 2^2 = 2 kg
+    assert effective_mass([[0], [2], [0]], [[8]], [0, 1, 0]) == pytest.approx(2.0, rel=1e-15)
+    out = effective_masses([[[0], [2], [0]], [[1], [0], [0]]], [[8]], [[0, 1, 0], [1, 0, 0]])
+    np.testing.assert_allclose(out, [2.0, 8.0], rtol=1e-15)
 
 
 def test_cap_bounds_large_masses():
@@ -175,3 +191,78 @@ def test_cap_validation(cap):
         effective_mass(J, np.array([[1.0]]), [0, 1, 0], cap=cap)
     with pytest.raises(ValueError, match="cap"):
         effective_masses(J[None], np.array([[1.0]]), [[0, 1, 0]], cap=cap)
+
+
+# --------------------------------------------------------------------------- the two paths
+# effective_masses runs a compiled kernel (Cholesky of M) for a symmetric positive-definite M
+# and well-shaped inputs, and the general NumPy solve (effective_masses_numpy) otherwise.
+
+Q_RIGHT_ANGLE = (0.0, math.pi / 2)
+# At q = (0, pi/2) (test_arm_elbow_at_right_angle_by_hand): along y m1 + m2, along x m2, out of
+# the plane capped.
+UNIT_Y_X_Z = np.array([[0.0, 1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+BY_HAND_Y_X_Z = [M1 + M2, M2]
+
+
+class _SpyKernels:
+    """Stands in for drake_safety.core.kernels: counts the calls, runs the real kernel."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def effective_masses(self, *args):
+        self.calls += 1
+        return kernels.effective_masses(*args)
+
+
+@pytest.fixture
+def spy(monkeypatch):
+    spy = _SpyKernels()
+    monkeypatch.setattr(inertia, "_KERNELS", [spy])
+    return spy
+
+
+def test_effective_masses_numpy_by_hand():
+    J = np.stack([arm_tip_jacobian(Q_RIGHT_ANGLE)] * 3)
+    M = arm_mass_matrix(Q_RIGHT_ANGLE)
+    out = effective_masses_numpy(J, M, UNIT_Y_X_Z, cap=5.0)
+    np.testing.assert_allclose(out, BY_HAND_Y_X_Z + [5.0], rtol=1e-9)
+    # a 2-DoF point in general position, by the explicit 2x2 inverse of M
+    q = (0.3, 1.1)
+    J, M = arm_tip_jacobian(q), arm_mass_matrix(q)
+    u = np.array([math.cos(0.7), math.sin(0.7), 0.0])
+    w = J.T @ u
+    det = M[0, 0] * M[1, 1] - M[0, 1] ** 2
+    denom = (M[1, 1] * w[0] ** 2 - 2 * M[0, 1] * w[0] * w[1] + M[0, 0] * w[1] ** 2) / det
+    np.testing.assert_allclose(effective_masses_numpy(J[None], M, u[None]), [1.0 / denom],
+                               rtol=1e-12)
+
+
+def test_spd_inputs_use_the_compiled_kernel(spy):
+    J = np.stack([arm_tip_jacobian(Q_RIGHT_ANGLE)] * 2)
+    out = effective_masses(J, arm_mass_matrix(Q_RIGHT_ANGLE), UNIT_Y_X_Z[:2])
+    assert spy.calls == 1
+    np.testing.assert_allclose(out, BY_HAND_Y_X_Z, rtol=1e-9)
+
+
+def test_not_exactly_symmetric_mass_matrix_takes_the_numpy_solve(spy):
+    # M off symmetric by one ulp (as a computed mass matrix can be): the kernel declines it
+    M = arm_mass_matrix(Q_RIGHT_ANGLE)
+    M[0, 1] = np.nextafter(M[0, 1], math.inf)
+    J = np.stack([arm_tip_jacobian(Q_RIGHT_ANGLE)] * 3)
+    out = effective_masses(J, M, UNIT_Y_X_Z, cap=5.0)
+    assert spy.calls == 1
+    np.testing.assert_allclose(out, BY_HAND_Y_X_Z + [5.0], rtol=1e-9)
+
+
+def test_mismatched_shapes_never_reach_the_kernel(spy):
+    # a 2-joint Jacobian with a 1x1 mass matrix: the NumPy solve refuses it
+    with pytest.raises(ValueError):
+        effective_masses(np.ones((1, 3, 2)), np.eye(1), [[0.0, 1.0, 0.0]])
+    assert spy.calls == 0
+
+
+def test_kernels_imported_at_first_use(monkeypatch):
+    monkeypatch.setattr(inertia, "_KERNELS", [])
+    assert effective_mass([[0.0], [0.5], [0.0]], [[1.0]], [0, 1, 0]) == pytest.approx(4.0)
+    assert inertia._KERNELS == [kernels]

@@ -7,9 +7,9 @@ import numpy as np
 
 from drake_safety.bodies.chain_model import WriteChainSdf
 from drake_safety.cli import main
+from drake_safety.planning.mode_machine import Mode
 from drake_safety.run import SimulateScenario
 from drake_safety.scenario import LoadScenario
-from drake_safety.systems.safety_planner import Mode
 
 
 def test_a_generated_7_joint_chain_is_protected(tmp_path, capsys):

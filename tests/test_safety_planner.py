@@ -1,13 +1,18 @@
 """SafetyPlanner alone, driven by fixed input values and stepped by a Simulator.
 
-Each test builds the planner on a finalized planar 3-DoF plant, fixes every input port of its
-own context and advances tick by tick. A periodic event due exactly at the end of an AdvanceTo is
-handled only in the next call, so ticks are taken half a period apart from the event times:
-tick k happens at t = k dt and ``Rig.tick()`` advances to k dt + dt / 2.
+Each test builds the planner on the finalized planar 3-DoF plant (the ``arm`` fixture), with an
+``ActivePlan`` it executes itself, fixes every input port (measured state, obstacles, the
+replanner's answer) of its own context and advances tick by tick. A periodic event due exactly
+at the end of an AdvanceTo is handled only in the next call, so ticks are taken half a period
+apart from the event times: tick k happens at t = k dt and ``Rig.tick()`` advances to
+k dt + dt / 2. Every tick checks that ``planner_state`` holds no NaN or inf.
 
-Expected evasive steps are computed here by hand (a per-joint loop written from section II.C,
-DESIGN.md and the formulas in virtual_force.py's docstring), with the report of an independent
-DangerEvaluation at the planner's commanded state and M from plant.CalcMassMatrix.
+The pure mode transitions are tested in tests/test_mode_machine.py; here the system is: what it
+evaluates, the numbers it feeds the machine (look-ahead and measured danger, rest), what it
+commands and outputs. Every expected number comes from an independent ``DangerEvaluation``
+(its own instance), the plan's own table or trajectory, or a hand computation: the evasive tick
+as a per-joint loop written from section II.C, DESIGN.md and the formulas in virtual_force.py's
+docstring, with M from plant.CalcMassMatrix.
 """
 
 from __future__ import annotations
@@ -17,12 +22,16 @@ import math
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
+from pydrake.trajectories import PiecewisePolynomial
 
 from drake_safety.core.danger import DangerParams
 from drake_safety.core.spheres import SphereSet
 from drake_safety.core.virtual_force import VirtualForceParams
 from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
-from drake_safety.systems.safety_planner import Mode, SafetyPlanner
+from drake_safety.planning.mode_machine import Mode, ModeParams
+from drake_safety.planning.problem import PlanAnswer, PlanStatus, ReplanRequest
+from drake_safety.planning.task_plan import ActivePlan
+from drake_safety.systems.safety_planner import STATUS_FIELDS, SafetyPlanner
 
 DT = 1e-3
 CAP = 4.5
@@ -34,9 +43,12 @@ FORCES = VirtualForceParams(km=5.0, damping=20.0, extra_damping=0.5, activation=
 Q_LO = np.array([-math.pi, -2.6, -2.6])
 Q_HI = np.array([math.pi, 2.6, 2.6])
 V_LIM = np.array([2.0, 2.0, 2.0])
-
-# status vector layout (SafetyPlanner docstring)
-REPLANS, ONSETS, FAULTS, UNREACHABLE, MAX_DI, FAULT_ACTIVE = range(6)
+# Short times so the replan protocol runs in a few dozen ticks.
+MODES = ModeParams(threshold=PARAMS.threshold, dt=DT, hold_time=0.02, blocked_time=1.0,
+                   replan_timeout=0.03, backoff_initial=0.05, backoff_cap=0.2)
+HOLD_TICKS = 20  # hold_time / dt
+REST_SPEED = 0.02  # the SafetyPlanner default [rad/s]
+NO_DISTANCE_M = 1e3  # min distance reported with no critical point (module docstring)
 
 
 @pytest.fixture(scope="module")
@@ -46,99 +58,173 @@ def reference(arm):
     return DangerEvaluation(plant, spheres, PARAMS, CAP)
 
 
-def _obstacles(centres, radius=0.05, stamp=0.0, velocities=None):
+def _obstacles(centres, radius=0.05, stamp=0.0, regions=None):
     c = np.atleast_2d(np.asarray(centres, float))
     n = c.shape[0]
-    v = np.zeros((n, 3)) if velocities is None else np.atleast_2d(velocities)
-    return SphereSet(c, np.full(n, radius), v, np.arange(n), stamp)
+    return SphereSet(c, np.full(n, radius), np.zeros((n, 3)), np.arange(n), stamp,
+                     regions=regions)
 
 
 FAR = _obstacles([[3.0, 0.0, 3.0]])  # nowhere near the arm: DI = 0 everywhere
+# A sphere above link3's middle sphere (0.085 m at q = 0): DI 0.038 at rest at q = 0, 0.37 with
+# the arm rising at 0.2 rad/s, 1.67 at rest with q3 = 0.2.
+OBSTACLE_A = _obstacles([[1.1, 0.0, 0.2]])
+SINGLE_STATE = np.array([0.0, 0.0, 0.0, 0.2, 0.2, 0.2])  # rising towards OBSTACLE_A
+DANGER_AT_REST = np.array([0.0, 0.0, 0.2, 0.0, 0.0, 0.0])  # DI 1.67 against OBSTACLE_A
+SAFE_AT_REST = np.array([-0.3, 0.2, -0.4, 0.0, 0.0, 0.0])  # 0.35 m from OBSTACLE_A: DI 0
 
 
-def _synthetic_report(di: float, n: int = 3) -> DangerReport:
-    """One critical point with the given DI (only max_di matters to the trigger)."""
-    one = np.ones(1)
-    return DangerReport(0.0, np.array([2]), np.array([0]), np.zeros((1, 3)), np.zeros((1, 3)),
-                        np.array([[0.0, 0.0, 1.0]]), 0.05 * one, 0.1 * one, one, one, one,
-                        one, di * one, np.zeros((1, n)), ("link1", "link2", "link3"))
+def _plan(rows, plan_id=0, t0=0.0) -> ActivePlan:
+    """A plan given by its table: row k is [q; qdot] at t0 + k dt."""
+    table = np.array(np.atleast_2d(rows), float)
+    table.setflags(write=False)
+    return ActivePlan(plan_id, t0, DT, table)
+
+
+def _max_di(reference, x, obstacles) -> float:
+    x = np.asarray(x, float)
+    return reference.evaluate(x[:3], x[3:], obstacles).max_di
+
+
+def _expected_summary(reference, x, obstacles, k):
+    """[max DI, min distance, DI per obstacle id, region of its worst point] by a row scan."""
+    x = np.asarray(x, float)
+    r = reference.evaluate(x[:3], x[3:], obstacles)
+    di = np.zeros(k)
+    region = np.full(k, -1.0)
+    for row in range(len(r)):
+        i = int(r.obstacle[row])
+        if r.di[row] > di[i]:
+            di[i], region[i] = r.di[row], float(r.region[row])
+    distance = min(float(r.distance.min()), NO_DISTANCE_M) if len(r) else NO_DISTANCE_M
+    return r.max_di, distance, di, region
+
+
+def _assert_summary(actual: dict, expected, rtol=1e-12):
+    max_di, distance, di, region = expected
+    assert actual["max_danger_index"][0] == pytest.approx(max_di, rel=rtol, abs=1e-15)
+    assert actual["min_distance"][0] == pytest.approx(distance, rel=rtol, abs=1e-15)
+    np.testing.assert_allclose(actual["obstacle_danger_index"], di, rtol=rtol, atol=1e-15)
+    np.testing.assert_array_equal(actual["obstacle_region"], region)
+
+
+EMPTY_SUMMARY = (0.0, NO_DISTANCE_M, np.zeros(1), np.full(1, -1.0))
 
 
 class Rig:
     """A SafetyPlanner, its fixed inputs and a Simulator; ``tick(n)`` runs n control ticks."""
 
-    def __init__(self, arm, *, measured, planned=None, obstacles=FAR, planned_report=None,
-                 measured_report=None, plan_id=0.0, forces=FORCES, q_lower=Q_LO, q_upper=Q_HI,
-                 v_limit=V_LIM, **kwargs):
+    def __init__(self, arm, *, measured, plan=None, obstacles=FAR, modes=MODES, forces=FORCES,
+                 q_lower=Q_LO, q_upper=Q_HI, v_limit=V_LIM, **kwargs):
         plant, spheres = arm
-        kwargs.setdefault("hold_time", 0.02)
         kwargs.setdefault("stale_timeout", 1e9)
-        self.planner = SafetyPlanner(DangerEvaluation(plant, spheres, PARAMS, CAP), forces,
-                                     threshold=PARAMS.threshold, q_lower=q_lower,
-                                     q_upper=q_upper, v_limit=v_limit, control_period=DT,
-                                     **kwargs)
-        context = self.planner.CreateDefaultContext()
-        self.simulator = Simulator(self.planner, context)
+        self.planner = SafetyPlanner(
+            DangerEvaluation(plant, spheres, PARAMS, CAP), forces, modes,
+            _plan([measured]) if plan is None else plan, q_lower=q_lower, q_upper=q_upper,
+            v_limit=v_limit, **kwargs)
+        self.simulator = Simulator(self.planner)
         self.context = self.simulator.get_mutable_context()
-        empty = DangerReport.empty(3)
-        self.set(measured_state=measured, planned_state=measured if planned is None else planned,
-                 plan_id=plan_id, plan_complete=0.0, obstacles=obstacles,
-                 planned_report=empty if planned_report is None else planned_report,
-                 measured_report=empty if measured_report is None else measured_report)
+        # before any request the replanner's answer is plan 0 (replanner.py)
+        self.set(measured_state=measured, obstacles=obstacles,
+                 answer=PlanAnswer(0, PlanStatus.OK))
         self.simulator.Initialize()
         self.ticks = 0
 
     def set(self, **values):
         for name, value in values.items():
-            port = self.planner.GetInputPort(name)
-            if name in ("plan_id", "plan_complete"):
-                value = [float(value)]
-            elif name.endswith("_state"):
+            if name == "measured_state":
                 value = np.asarray(value, float)
-            port.FixValue(self.context, value)
+            self.planner.GetInputPort(name).FixValue(self.context, value)
 
     @property
     def next_tick_time(self) -> float:
         return self.ticks * DT
 
+    @property
+    def last_tick_time(self) -> float:
+        return (self.ticks - 1) * DT
+
     def tick(self, n: int = 1):
-        self.ticks += n
-        self.simulator.AdvanceTo((self.ticks - 0.5) * DT)
+        for _ in range(n):
+            self.ticks += 1
+            self.simulator.AdvanceTo((self.ticks - 0.5) * DT)
+            assert np.isfinite(self.x).all(), f"NaN or inf in planner_state at tick {self.ticks}"
         return self
 
-    def _out(self, port):
-        return np.array(port.Eval(self.context), copy=True)
+    @property
+    def x(self):
+        return np.array(self.planner.planner_state_output.Eval(self.context), copy=True)
+
+    @property
+    def parts(self) -> dict:
+        return self.planner.split_state(self.x)
 
     @property
     def commanded(self):
-        return self._out(self.planner.commanded_state_output)
-
-    @property
-    def mode(self) -> Mode:
-        return Mode(int(self._out(self.planner.mode_output)[0]))
+        return self.parts["commanded_state"]
 
     @property
     def forces(self):
-        return self._out(self.planner.virtual_forces_output)
+        return self.parts["virtual_forces"]
 
     @property
-    def replan_request(self) -> float:
-        return float(self._out(self.planner.replan_request_output)[0])
+    def mode(self) -> Mode:
+        return Mode(int(self.parts["mode"][0]))
+
+    def status(self, name: str) -> float:
+        return float(SafetyPlanner.status_field(self.parts["status"], name))
 
     @property
-    def status(self):
-        return self._out(self.planner.status_output)
+    def planned_state(self):
+        return self.parts["planned_state"]
+
+    @property
+    def measured_summary(self) -> dict:
+        return SafetyPlanner.split_summary(self.parts["measured_summary"])
+
+    @property
+    def planned_summary(self) -> dict:
+        return SafetyPlanner.split_summary(self.parts["planned_summary"])
+
+    @property
+    def request(self) -> ReplanRequest:
+        return self.planner.request_output.Eval(self.context)
 
     @property
     def report(self) -> DangerReport:
         return self.planner.commanded_report_output.Eval(self.context)
 
+    @property
+    def measured_report(self) -> DangerReport:
+        return self.planner.measured_report_output.Eval(self.context)
 
-def _hand_tick(reference: DangerEvaluation, q, v, obstacles, forces=FORCES, q_lo=Q_LO,
+
+def _plant_context(plant, q):
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, q)
+    return context
+
+
+def _integrate(q, v, qdd, q_lo=Q_LO, q_hi=Q_HI, v_lim=V_LIM):
+    """q + v dt + qdd dt^2 / 2 and v + qdd dt, clamped joint by joint (DESIGN.md)."""
+    n = q.shape[0]
+    q_next = q + v * DT + 0.5 * qdd * DT**2
+    v_next = np.minimum(np.maximum(v + qdd * DT, -v_lim), v_lim)
+    for j in range(n):
+        if q_next[j] > q_hi[j]:
+            q_next[j] = q_hi[j]
+            v_next[j] = min(v_next[j], 0.0)
+        elif q_next[j] < q_lo[j]:
+            q_next[j] = q_lo[j]
+            v_next[j] = max(v_next[j], 0.0)
+    return q_next, v_next
+
+
+def _hand_tick(reference: DangerEvaluation, x, obstacles, forces=FORCES, q_lo=Q_LO,
                q_hi=Q_HI, v_lim=V_LIM):
-    """The expected evasive tick, written out joint by joint (section II.C, DESIGN.md)."""
-    q = np.asarray(q, float)
-    v = np.asarray(v, float)
+    """The expected evasive tick from state x, written out joint by joint (section II.C)."""
+    x = np.asarray(x, float)
+    q, v = x[:3], x[3:]
     report = reference.evaluate(q, v, obstacles)
     M = reference.plant.CalcMassMatrix(_plant_context(reference.plant, q))
     n = q.shape[0]
@@ -162,91 +248,183 @@ def _hand_tick(reference: DangerEvaluation, q, v, obstacles, forces=FORCES, q_lo
             cases.append(2 if plus and minus else 1)
     qdd = np.array([min(max(F[j] / M[j, j], -forces.max_acceleration),
                         forces.max_acceleration) for j in range(n)])
-    q_next = q + v * DT + 0.5 * qdd * DT**2
-    v_next = np.minimum(np.maximum(v + qdd * DT, -v_lim), v_lim)
-    for j in range(n):
-        if q_next[j] > q_hi[j]:
-            q_next[j] = q_hi[j]
-            v_next[j] = min(v_next[j], 0.0)
-        elif q_next[j] < q_lo[j]:
-            q_next[j] = q_lo[j]
-            v_next[j] = max(v_next[j], 0.0)
+    q_next, v_next = _integrate(q, v, qdd, q_lo, q_hi, v_lim)
     return np.concatenate([q_next, v_next]), F, cases, qdd, report
 
 
-def _plant_context(plant, q):
-    context = plant.CreateDefaultContext()
-    plant.SetPositions(context, q)
-    return context
+def _stop_tick(reference, x):
+    """The controlled stop: eq (10) damping on every joint; the stop finishes (velocity 0)
+    once a joint's speed is below 1e-4 rad/s."""
+    x = np.asarray(x, float)
+    q, v = x[:3], x[3:]
+    M = reference.plant.CalcMassMatrix(_plant_context(reference.plant, q))
+    F = -FORCES.damping * v
+    qdd = np.clip(F / np.diag(M), -FORCES.max_acceleration, FORCES.max_acceleration)
+    q_next, v_next = _integrate(q, v, qdd)
+    v_next[np.abs(v_next) < 1e-4] = 0.0
+    return np.concatenate([q_next, v_next]), F
 
 
-# ----------------------------------------------------------------------------- (a) nominal
+def _clamp(x):
+    x = np.asarray(x, float)
+    return np.r_[np.clip(x[:3], Q_LO, Q_HI), np.clip(x[3:], -V_LIM, V_LIM)]
 
 
-def test_nominal_passes_the_planned_state(arm):
-    measured = np.array([0.1, 0.2, 0.3, 0.0, 0.0, 0.0])
-    planned = np.array([0.15, 0.25, 0.2, 0.4, -0.3, 0.2])
-    rig = Rig(arm, measured=measured, planned=planned)
-    rig.tick(3)
-    assert rig.mode == Mode.NOMINAL
-    np.testing.assert_array_equal(rig.commanded, planned)
-    np.testing.assert_array_equal(rig.forces, np.zeros(3))
-    np.testing.assert_array_equal(rig.status, np.zeros(6))
-    assert rig.replan_request == 0.0
-    # the planned state moves on: the command follows it tick by tick
-    planned2 = planned + 0.01
-    rig.set(planned_state=planned2)
+# ------------------------------------------------------------------------------ (a) nominal
+
+# Three obstacles (ids 0, 1, 2; body regions 3, 7, 5): 0 above link3, 1 below link1, 2 far.
+NOMINAL_OBSTACLES = _obstacles([[1.1, 0.0, 0.2], [0.25, 0.0, -0.22], [3.0, 0.0, 3.0]],
+                               regions=[3, 7, 5])
+# A plan whose rows differ a lot from tick to tick (link3 rising towards obstacle 0), all
+# below DI_t; the measured state is elsewhere (link1 sinking towards obstacle 1).
+NOMINAL_ROWS = np.array([[0.01, -0.01, 0.02 * k, 0.02, 0.0, 0.05] for k in range(5)])
+NOMINAL_MEASURED = np.array([-0.08, 0.0, 0.1, -0.2, 0.0, 0.3])
+
+
+def test_nominal_follows_the_plan_and_looks_one_step_ahead(arm, reference):
+    k_obstacles = 3
+    rows, obstacles = NOMINAL_ROWS, NOMINAL_OBSTACLES
+    di_rows = [_max_di(reference, r, obstacles) for r in rows]
+    assert max(di_rows) < PARAMS.threshold
+    assert min(np.diff(di_rows)) > 0.005  # each next state is clearly more dangerous
+    rig = Rig(arm, measured=NOMINAL_MEASURED, plan=_plan(rows), obstacles=obstacles,
+              num_obstacles=k_obstacles)
+    assert rig.x.shape == (sum(SafetyPlanner.state_layout(3, k_obstacles)),)
+    measured = _expected_summary(reference, NOMINAL_MEASURED, obstacles, k_obstacles)
+    assert measured[2][1] > 0.05 and measured[2][0] > 0  # both obstacles seen at measured
+    np.testing.assert_array_equal(measured[3], [3, 7, -1])  # their regions; none far
+    for k in range(len(rows) - 1):
+        rig.tick()
+        assert rig.mode == Mode.NOMINAL
+        np.testing.assert_array_equal(rig.commanded, rows[k])
+        np.testing.assert_array_equal(rig.planned_state, rows[k])
+        np.testing.assert_array_equal(rig.forces, np.zeros(3))
+        # the look-ahead: the DI at the plan's NEXT state, not at the current one
+        expected = _expected_summary(reference, rows[k + 1], obstacles, k_obstacles)
+        _assert_summary(rig.planned_summary, expected)
+        now = _expected_summary(reference, rows[k], obstacles, k_obstacles)
+        assert abs(expected[0] - now[0]) > 0.005
+        assert expected[3][2] == -1 and expected[2][2] == 0  # the far obstacle: no region
+        # the measured summary: the DI at the measured state (neither commanded nor planned)
+        _assert_summary(rig.measured_summary, measured)
+        assert abs(measured[0] - expected[0]) > 0.01 and abs(measured[0] - now[0]) > 0.01
+        np.testing.assert_allclose(rig.measured_report.di,
+                                   reference.evaluate(NOMINAL_MEASURED[:3],
+                                                      NOMINAL_MEASURED[3:], obstacles).di,
+                                   rtol=1e-12)
+        for name in STATUS_FIELDS:
+            if name not in ("max_di", "plan_id", "plan_complete"):
+                assert rig.status(name) == 0, name
+    assert rig.request.request_id == 0  # no request in NOMINAL
+    # the measured summary follows the measured input (and nothing else) tick by tick
+    moved = NOMINAL_MEASURED + np.r_[0.02, 0.0, 0.0, 0.0, 0.0, 0.0]
+    rig.set(measured_state=moved)
     rig.tick()
-    np.testing.assert_array_equal(rig.commanded, planned2)
+    _assert_summary(rig.measured_summary,
+                    _expected_summary(reference, moved, obstacles, k_obstacles))
+    np.testing.assert_array_equal(rig.commanded, rows[-1])
 
 
-def test_nominal_clamps_a_planned_state_outside_the_limits(arm):
-    planned = np.array([0.0, 3.0, -2.9, 5.0, -0.5, 0.0])
-    rig = Rig(arm, measured=np.zeros(6), planned=planned).tick()
-    np.testing.assert_array_equal(rig.commanded, [0.0, 2.6, -2.6, 2.0, -0.5, 0.0])
+def test_nominal_clamps_the_plan_to_the_limits(arm):
+    rows = np.array([[0.0, 3.0, -2.9, 5.0, -0.5, 0.0], [0.1, -2.7, 0.0, 0.0, -2.5, 1.0]])
+    rig = Rig(arm, measured=np.zeros(6), plan=_plan(rows))
+    for k in range(2):
+        rig.tick()
+        assert rig.mode == Mode.NOMINAL
+        np.testing.assert_array_equal(rig.commanded, _clamp(rows[k]))
+        np.testing.assert_array_equal(rig.planned_state, rows[k])  # the plan as it is
+    np.testing.assert_array_equal(rig.commanded, [0.1, -2.6, 0.0, 0.0, -2.0, 1.0])
 
 
-def test_danger_at_the_threshold_does_not_trigger(arm):
-    rig = Rig(arm, measured=np.zeros(6), measured_report=_synthetic_report(PARAMS.threshold),
-              planned_report=_synthetic_report(PARAMS.threshold)).tick(2)
-    assert rig.mode == Mode.NOMINAL
-    assert rig.status[ONSETS] == 0
+def test_plan_complete_at_the_plans_end(arm):
+    q0, q1, duration = np.array([0.1, 0.2, -0.1]), np.array([0.3, 0.0, 0.1]), 0.015
+    trajectory = PiecewisePolynomial.CubicHermite([0.0, duration], np.c_[q0, q1],
+                                                  np.zeros((3, 2)))
+    rig = Rig(arm, measured=np.r_[q0, 0, 0, 0],
+              plan=ActivePlan.sample(trajectory, 0, 0.0, DT))
+    for k in range(25):
+        rig.tick()
+        t = k * DT
+        assert rig.status("plan_complete") == (1.0 if t >= duration - 1e-9 else 0.0), t
+        assert rig.status("plan_id") == 0
+        tau = min(t, duration)
+        np.testing.assert_allclose(rig.commanded[:3], trajectory.value(tau).ravel(),
+                                   rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rig.commanded, np.r_[q1, 0, 0, 0], rtol=0, atol=1e-12)
 
 
 # ----------------------------------------------------------------------------- (b) trigger
 
-# A sphere 0.085 m above link3's middle sphere with the arm rising towards it: DI = 0.37 > 0.3.
-SINGLE_OBSTACLE = _obstacles([[1.1, 0.0, 0.2]])
-SINGLE_STATE = np.array([0.0, 0.0, 0.0, 0.2, 0.2, 0.2])
+
+def test_trigger_from_the_planned_next_state_alone(arm, reference):
+    """Row 4 of the plan is in danger, the measured state is not: the trigger comes on tick 3,
+    when row 4 is the plan's next state (one step ahead), and the command restarts from the
+    measured state."""
+    safe = [np.array([0.0, 0.0, -0.1 + 0.01 * k, 0.0, 0.0, 0.1]) for k in range(4)]
+    rows = np.array(safe + [DANGER_AT_REST] * 3)
+    assert all(_max_di(reference, r, OBSTACLE_A) < PARAMS.threshold for r in safe)
+    assert _max_di(reference, rows[4], OBSTACLE_A) > PARAMS.threshold
+    measured = np.array([-0.3, 0.2, -0.4, 0.3, -0.2, 0.1])  # moving, far from the obstacle
+    assert _max_di(reference, measured, OBSTACLE_A) == 0.0
+    rig = Rig(arm, measured=measured, plan=_plan(rows), obstacles=OBSTACLE_A)
+    rig.tick(3)
+    assert rig.mode == Mode.NOMINAL
+    np.testing.assert_array_equal(rig.commanded, rows[2])
+    rig.tick()  # t = 3 dt: next state = row 4
+    assert rig.mode == Mode.EVASIVE
+    assert rig.status("evasive_onsets") == 1
+    _assert_summary(rig.planned_summary, _expected_summary(reference, rows[4], OBSTACLE_A, 1))
+    _assert_summary(rig.measured_summary,
+                    _expected_summary(reference, measured, OBSTACLE_A, 1))
+    # seeded from the MEASURED state (not the plan), then one evasive step: damping only
+    expected, F, cases, _, _ = _hand_tick(reference, measured, OBSTACLE_A)
+    assert cases == [0, 0, 0]
+    np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rig.forces, F, rtol=1e-12)
+    assert np.abs(rig.commanded[:3] - rows[3][:3]).max() > 0.3
+    # the plan stays discarded: the safety trajectory goes on from the commanded state
+    for _ in range(3):
+        expected, F, _, _, _ = _hand_tick(reference, expected, OBSTACLE_A)
+        rig.tick()
+        assert rig.mode == Mode.EVASIVE and rig.status("evasive_onsets") == 1
+        np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(rig.forces, F, rtol=1e-12)
+        _assert_summary(rig.planned_summary, EMPTY_SUMMARY)  # no look-ahead outside NOMINAL
 
 
-@pytest.mark.parametrize("which", ["planned_report", "measured_report"])
-def test_trigger_from_either_report(arm, reference, which):
-    report = reference.evaluate(SINGLE_STATE[:3], SINGLE_STATE[3:], SINGLE_OBSTACLE)
-    assert report.max_di > PARAMS.threshold
-    measured = np.array([0.05, -0.1, 0.2, 0.3, -0.2, 0.1])
-    planned = np.array([0.6, 0.5, -0.4, 1.0, 1.0, 1.0])
-    rig = Rig(arm, measured=measured, planned=planned, obstacles=FAR)
+def test_trigger_from_the_measured_state_alone(arm, reference):
+    plan_state = SAFE_AT_REST + np.r_[0.0, 0.0, 0.0, 0.1, 0.1, 0.1]
+    assert _max_di(reference, plan_state, OBSTACLE_A) == 0.0
+    assert _max_di(reference, SINGLE_STATE, OBSTACLE_A) > PARAMS.threshold
+    rig = Rig(arm, measured=SAFE_AT_REST, plan=_plan([plan_state]), obstacles=OBSTACLE_A)
     rig.tick(2)
     assert rig.mode == Mode.NOMINAL
-    rig.set(**{which: report})
+    rig.set(measured_state=SINGLE_STATE)
     rig.tick()
     assert rig.mode == Mode.EVASIVE
-    assert rig.status[ONSETS] == 1
-    # seeded with the measured state and integrated once (FAR: eq 10 damping on every joint)
-    x = rig.commanded
-    assert np.abs(x[:3] - (measured[:3] + measured[3:] * DT)).max() \
-        <= 0.5 * FORCES.max_acceleration * DT**2 + 1e-15
-    assert np.abs(x[:3] - planned[:3]).max() > 0.3
-    expected, F, cases, _, _ = _hand_tick(reference, measured[:3], measured[3:], FAR)
-    assert cases == [0, 0, 0]
-    np.testing.assert_allclose(x, expected, rtol=0, atol=1e-12)
-    np.testing.assert_allclose(rig.forces, -FORCES.damping * measured[3:], rtol=1e-12)
-    # the danger is gone, but the plan stays discarded: still evasive, no second onset
-    rig.set(**{which: DangerReport.empty(3)})
+    assert rig.status("evasive_onsets") == 1
+    _assert_summary(rig.measured_summary,
+                    _expected_summary(reference, SINGLE_STATE, OBSTACLE_A, 1))
+    assert rig.planned_summary["max_danger_index"][0] == 0.0
+    # seeded from the measured state, then one evasive step: every joint pushed (eq 7)
+    expected, F, cases, _, report = _hand_tick(reference, SINGLE_STATE, OBSTACLE_A)
+    assert cases == [1, 1, 1]
+    np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rig.forces, F, rtol=1e-12)
+    np.testing.assert_allclose(rig.report.di, report.di, rtol=1e-12)
+
+
+def test_danger_at_the_threshold_does_not_trigger(arm, reference):
+    """DI exactly DI_t (both at the measured state and at the plan's next state) is no
+    trigger: ``DI > DI_t`` discards the plan. The threshold is set to the DI of the state."""
+    di = _max_di(reference, SINGLE_STATE, OBSTACLE_A)
+    modes = ModeParams(threshold=di, dt=DT, hold_time=0.02)
+    rig = Rig(arm, measured=SINGLE_STATE, plan=_plan([SINGLE_STATE]), obstacles=OBSTACLE_A,
+              modes=modes)
     rig.tick(3)
-    assert rig.mode == Mode.EVASIVE
-    assert rig.status[ONSETS] == 1
+    assert rig.mode == Mode.NOMINAL and rig.status("evasive_onsets") == 0
+    assert rig.planned_summary["max_danger_index"][0] == di
+    assert rig.measured_summary["max_danger_index"][0] == di
 
 
 # -------------------------------------------------------------- (c) hand-checked evasive ticks
@@ -257,7 +435,7 @@ CASES = {
     "damping": (np.array([0.0, 0.0, 0.0, 0.0, 0.5, -0.4]), _obstacles([[0.15, 0.0, 0.17]]),
                 [1, 0, 0]),
     # a sphere above link3, the arm rising: every joint pushed down (eq 7, one direction)
-    "single": (SINGLE_STATE, SINGLE_OBSTACLE, [1, 1, 1]),
+    "single": (SINGLE_STATE, OBSTACLE_A, [1, 1, 1]),
     # spheres above (d = 0.040) and below (d = 0.045) link3: eq (8) on every joint
     "opposing": (np.array([0.0, 0.0, 0.0, 0.05, -0.05, 0.1]),
                  _obstacles([[1.0, 0.0, 0.155], [1.0, 0.0, -0.16]]), [2, 2, 2]),
@@ -267,22 +445,20 @@ CASES = {
 @pytest.mark.parametrize("name", list(CASES))
 def test_evasive_ticks_match_the_hand_computation(arm, reference, name):
     measured, obstacles, expected_cases = CASES[name]
-    trigger = reference.evaluate(measured[:3], measured[3:], obstacles)
-    assert trigger.max_di > PARAMS.threshold
-    rig = Rig(arm, measured=measured, planned=measured + 0.1, obstacles=obstacles,
-              measured_report=trigger)
+    assert _max_di(reference, measured, obstacles) > PARAMS.threshold
+    plan = _plan([SAFE_AT_REST])
+    rig = Rig(arm, measured=measured, plan=plan, obstacles=obstacles, num_obstacles=2)
     rig.tick()
     assert rig.mode == Mode.EVASIVE
 
     # tick 0: seeded with the measured state, one step of eqs (7), (8), (10)
-    expected, F, cases, qdd, report = _hand_tick(reference, measured[:3], measured[3:],
-                                                 obstacles)
+    expected, F, cases, qdd, report = _hand_tick(reference, measured, obstacles)
     assert cases == expected_cases
     assert np.all(np.abs(qdd) < FORCES.max_acceleration)  # the hand case is not clamped
     np.testing.assert_allclose(rig.forces, F, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
     np.testing.assert_allclose(rig.report.di, report.di, rtol=1e-12)
-    assert rig.status[MAX_DI] == pytest.approx(report.max_di, rel=1e-12)
+    assert rig.status("max_di") == pytest.approx(report.max_di, rel=1e-12)
     if name == "damping":
         np.testing.assert_allclose(F[1:], -FORCES.damping * measured[4:], rtol=1e-12)
     elif name == "single":
@@ -293,39 +469,40 @@ def test_evasive_ticks_match_the_hand_computation(arm, reference, name):
         assert np.all(F < 0)  # the nearer sphere above wins: pushed down
         assert (report.di > FORCES.activation).sum() == 2
 
-    # ticks 1 and 2: danger is now evaluated at the planner's own commanded state (the
-    # measured state input is unchanged and no longer used)
-    for _ in range(2):
-        x_c = rig.commanded
-        expected, F, _, _, report = _hand_tick(reference, x_c[:3], x_c[3:], obstacles)
+    # ticks 1..3: the danger is evaluated at the planner's own commanded state (the measured
+    # state input is unchanged and does not drive the step); the hand computation is chained
+    for _ in range(3):
+        expected, F, _, _, report = _hand_tick(reference, expected, obstacles)
         rig.tick()
         np.testing.assert_allclose(rig.forces, F, rtol=1e-9, atol=1e-12)
         np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
         np.testing.assert_allclose(rig.report.di, report.di, rtol=1e-12)
+        # the measured summary stays the DI at the measured input
+        _assert_summary(rig.measured_summary,
+                        _expected_summary(reference, measured, obstacles, 2))
 
 
-def test_evasion_lowers_the_danger_and_stops_the_arm(arm, reference):
-    """The arm rising at 0.2 rad/s towards the sphere: pushed until DI < DI_t, then eq (10)
-    brings it to rest short of the sphere (DESIGN.md: points act only above DI_t)."""
-    measured, obstacles, _ = CASES["single"]
-    rig = Rig(arm, measured=measured, obstacles=obstacles,
-              measured_report=reference.evaluate(measured[:3], measured[3:], obstacles))
+def test_evasion_lowers_the_danger_and_brings_the_arm_to_rest(arm, reference):
+    """The arm rising at 0.2 rad/s towards the sphere, tracking the command perfectly: pushed
+    until DI < DI_t, then eq (10) brings it to rest short of the sphere."""
+    obstacles = OBSTACLE_A
+    start = _max_di(reference, SINGLE_STATE, obstacles)
+    rig = Rig(arm, measured=SINGLE_STATE, plan=_plan([SAFE_AT_REST]), obstacles=obstacles)
     closest = np.inf
-    for _ in range(30):
-        rig.tick(10)
+    for _ in range(300):
+        rig.tick()
         x = rig.commanded
+        rig.set(measured_state=x)  # perfect tracking
         closest = min(closest, reference.evaluate(x[:3], x[3:], obstacles).min_distance)
     final = reference.evaluate(x[:3], x[3:], obstacles)
-    assert final.max_di < PARAMS.threshold
-    assert np.abs(x[3:]).max() < 0.02
-    assert closest > 0.05  # no contact: 0.085 m at the start, 0.062 m at rest
-    assert rig.mode == Mode.EVASIVE
+    assert final.max_di < PARAMS.threshold < start
+    assert np.abs(x[3:]).max() < REST_SPEED
+    assert closest > 0.05  # no contact: 0.085 m at the start
+    assert rig.status("evasive_onsets") == 1
+    assert rig.mode in (Mode.EVASIVE, Mode.HOLDING)
 
 
-# ------------------------------------------------------------------------------ (d) clamping
-
-
-def test_commanded_state_respects_limits_in_contact(arm, reference):
+def test_commanded_state_respects_the_limits_in_contact(arm, reference):
     """An obstacle overlapping link3 (contact floor, DI ~ 1e4): the clamps hold."""
     th = 2.58
     start = np.array([0.8, 0.0]) + 0.2 * np.array([math.cos(th), math.sin(th)])
@@ -339,16 +516,20 @@ def test_commanded_state_respects_limits_in_contact(arm, reference):
     v_lim = np.array([0.1, 0.1, 0.1])
     forces = VirtualForceParams(km=5.0, damping=20.0, extra_damping=0.5, activation=0.3,
                                 min_gradient=1e-3, max_acceleration=200.0)
-    rig = Rig(arm, measured=measured, obstacles=obstacles, measured_report=trigger,
-              forces=forces, q_lower=q_lo, q_upper=q_hi, v_limit=v_lim)
+    rig = Rig(arm, measured=measured, plan=_plan([[0.0, 0.0, 2.0, 0.0, 0.0, 0.0]]),
+              obstacles=obstacles, forces=forces, q_lower=q_lo, q_upper=q_hi, v_limit=v_lim)
+    expected = measured
     history = []
-    for _ in range(60):
+    for k in range(60):
         rig.tick()
         x, F = rig.commanded, rig.forces
-        assert np.isfinite(x).all() and np.isfinite(F).all()
+        if k < 5:  # the first ticks, clamped, by hand
+            expected, F_hand, _, _, _ = _hand_tick(reference, expected, obstacles, forces,
+                                                   q_lo, q_hi, v_lim)
+            np.testing.assert_allclose(x, expected, rtol=0, atol=1e-12)
+            np.testing.assert_allclose(F, F_hand, rtol=1e-9)
         assert np.all(x[:3] >= q_lo) and np.all(x[:3] <= q_hi)
         assert np.all(np.abs(x[3:]) <= v_lim)
-        assert np.isfinite(rig.status[MAX_DI])
         assert np.all(np.abs(F) <= forces.km * trigger.max_di * 10)
         history.append(x)
     history = np.array(history)
@@ -356,331 +537,435 @@ def test_commanded_state_respects_limits_in_contact(arm, reference):
     # joint 3 pushed to its upper limit and joint 1 to its lower limit; stopped there
     assert history[-1, 2] == q_hi[2] and history[-1, 5] == 0.0
     assert history[-1, 0] == q_lo[0] and history[-1, 3] == 0.0
-    assert rig.report.min_distance < 0 and rig.status[MAX_DI] > 1e3  # still in contact
+    assert rig.report.min_distance < 0 and rig.status("max_di") > 1e3  # still in contact
 
 
-# --------------------------------------------------------------------------------- (e) faults
+# --------------------------------------------------------------------------------- (d) faults
 
-
-def _stop_tick(reference, q, v):
-    M = reference.plant.CalcMassMatrix(_plant_context(reference.plant, q))
-    qdd = np.clip(-FORCES.damping * v / np.diag(M), -FORCES.max_acceleration,
-                  FORCES.max_acceleration)
-    return q + v * DT + 0.5 * qdd * DT**2, v + qdd * DT
+MOVING_ROWS = np.array([[0.2 + 0.001 * k, 0.3, -0.1, 0.5, -0.5, 0.3] for k in range(40)])
 
 
 def test_nan_measured_state_is_a_fault_and_a_controlled_stop(arm, reference):
-    planned = np.array([0.2, 0.3, -0.1, 0.5, -0.5, 0.3])
-    rig = Rig(arm, measured=planned, planned=planned)
-    rig.tick(2)
+    rig = Rig(arm, measured=MOVING_ROWS[0], plan=_plan(MOVING_ROWS))
+    rig.tick(3)
     assert rig.mode == Mode.NOMINAL
-    bad = planned.copy()
+    bad = MOVING_ROWS[3].copy()
     bad[1] = np.nan
     rig.set(measured_state=bad)
     rig.tick()
     assert rig.mode == Mode.FAULT
-    status = rig.status
-    assert status[FAULTS] == 1 and status[FAULT_ACTIVE] == 1
-    x = rig.commanded
-    assert np.isfinite(x).all() and np.isfinite(rig.forces).all()
+    assert rig.status("faults") == 1 and rig.status("fault_active") == 1
     # one eq (10) step from the last command (the measured state is unusable)
-    q1, v1 = _stop_tick(reference, planned[:3], planned[3:])
-    np.testing.assert_allclose(x, np.concatenate([q1, v1]), rtol=0, atol=1e-12)
-    np.testing.assert_allclose(rig.forces, -FORCES.damping * planned[3:], rtol=1e-12)
-    # the fault is counted once, the stop brings the command to rest
+    expected, F = _stop_tick(reference, MOVING_ROWS[2])
+    np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rig.forces, F, rtol=1e-12)
+    _assert_summary(rig.measured_summary, EMPTY_SUMMARY)
+    # the fault is counted once; the stop brings the command to rest, monotonically
     speeds = []
     for _ in range(10):
         rig.tick(100)
         speeds.append(np.abs(rig.commanded[3:]).max())
-        assert np.isfinite(rig.commanded).all()
-    assert rig.mode == Mode.FAULT and rig.status[FAULTS] == 1
+    assert rig.mode == Mode.FAULT and rig.status("faults") == 1
     assert all(b <= a for a, b in zip(speeds, speeds[1:], strict=False))
     np.testing.assert_array_equal(rig.commanded[3:], np.zeros(3))
 
 
-def test_stale_perception_is_a_fault_then_fresh_data_recovers(arm):
-    measured = np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0])
+def _stale(rig):
+    return _obstacles([[3.0, 0.0, 3.0]], stamp=rig.next_tick_time - 0.5)
+
+
+def _invalid(rig):
+    return SphereSet([[1.0, 0.0, np.nan]], [0.05], [[0.0, 0.0, 0.0]], [0],
+                     rig.next_tick_time, validate=False)
+
+
+def _negative_radius(rig):
+    return SphereSet([[1.0, 0.0, 0.3]], [-0.1], [[0.0, 0.0, 0.0]], [0], rig.next_tick_time,
+                     validate=False)
+
+
+@pytest.mark.parametrize("bad", [_stale, _invalid, _negative_radius])
+def test_fault_from_nominal_stops_from_the_measured_state(arm, reference, bad):
+    """The measured state lags the plan (it differs from the last command): the stop starts at
+    the measured state (SEED_AND_STOP), not at the last planned command."""
+    measured = np.array([0.15, 0.35, -0.05, 0.2, -0.1, 0.4])
+    rig = Rig(arm, measured=measured, plan=_plan(MOVING_ROWS), stale_timeout=0.01)
+    rig.tick(5)
+    assert rig.mode == Mode.NOMINAL
+    np.testing.assert_array_equal(rig.commanded, MOVING_ROWS[4])
+    rig.set(obstacles=bad(rig))
+    rig.tick()
+    assert rig.mode == Mode.FAULT
+    assert rig.status("faults") == 1 and rig.status("fault_active") == 1
+    expected, F = _stop_tick(reference, measured)
+    np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rig.forces, F, rtol=1e-12)
+    from_command, _ = _stop_tick(reference, MOVING_ROWS[4])
+    assert np.abs(expected - from_command).max() > 0.05
+    # then the stop goes on from the commanded state; one fault, however long it lasts
+    for _ in range(3):
+        expected, F = _stop_tick(reference, expected)
+        rig.tick()
+        np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
+    rig.tick(20)
+    assert rig.mode == Mode.FAULT and rig.status("faults") == 1
+
+
+def test_stale_perception_is_a_fault_then_fresh_data_recovers(arm, reference):
+    measured = np.array([0.2, 0.3, -0.1, 0.1, 0.0, -0.1])
     rig = Rig(arm, measured=measured, obstacles=_obstacles([[3.0, 0.0, 3.0]], stamp=0.0),
               stale_timeout=0.01)
     rig.tick(11)  # ticks at 0 .. 0.010 s: the data is at most 10 ms old
-    assert rig.mode == Mode.NOMINAL and rig.status[FAULTS] == 0
+    assert rig.mode == Mode.NOMINAL and rig.status("faults") == 0
     rig.tick()  # t = 0.011 s: 11 ms > 10 ms
     assert rig.mode == Mode.FAULT
-    assert rig.status[FAULTS] == 1 and rig.status[FAULT_ACTIVE] == 1
+    assert rig.status("faults") == 1 and rig.status("fault_active") == 1
+    expected, _ = _stop_tick(reference, measured)
+    for _ in range(5):
+        expected, _ = _stop_tick(reference, expected)
     rig.tick(5)
-    assert rig.mode == Mode.FAULT and rig.status[FAULTS] == 1
-    # fresh data: the fault clears; the task resumes through the evasive recovery path
-    rig.set(obstacles=_obstacles([[3.0, 0.0, 3.0]], stamp=rig.next_tick_time))
+    np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
+    assert rig.mode == Mode.FAULT and rig.status("faults") == 1
+    # fresh data: the fault clears and the arm goes on through the evasive logic (FAR: eq 10
+    # damping from the commanded state)
+    fresh = _obstacles([[3.0, 0.0, 3.0]], stamp=rig.next_tick_time)
+    rig.set(obstacles=fresh)
     rig.tick()
     assert rig.mode == Mode.EVASIVE
-    assert rig.status[FAULT_ACTIVE] == 0 and rig.status[FAULTS] == 1
-    np.testing.assert_allclose(rig.commanded, measured, atol=1e-12)
-
-
-@pytest.mark.parametrize("bad", ["invalid_spheres", "nan_planned", "report_problem",
-                                 "inf_measured_velocity"])
-def test_other_faults(arm, bad):
-    measured = np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0])
-    rig = Rig(arm, measured=measured).tick()
-    if bad == "invalid_spheres":
-        rig.set(obstacles=SphereSet([[1.0, 0.0, np.nan]], [0.1], [[0.0, 0.0, 0.0]], [0], 0.0,
-                                    validate=False))
-    elif bad == "nan_planned":
-        rig.set(planned_state=np.r_[measured[:5], np.nan])
-    elif bad == "report_problem":
-        rig.set(measured_report=DangerReport.empty(3, problems=("robot state contains NaN",)))
-    else:
-        rig.set(measured_state=np.r_[measured[:3], 0.0, np.inf, 0.0])
+    assert rig.status("fault_active") == 0 and rig.status("faults") == 1
+    expected, F, cases, _, _ = _hand_tick(reference, expected, fresh)
+    assert cases == [0, 0, 0]
+    np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
+    # a second episode is counted again
+    rig.set(obstacles=_invalid(rig))
     rig.tick()
-    assert rig.mode == Mode.FAULT
-    assert rig.status[FAULTS] == 1 and rig.status[FAULT_ACTIVE] == 1
-    assert np.isfinite(rig.commanded).all() and np.isfinite(rig.forces).all()
-    assert np.isfinite(rig.status).all()
+    assert rig.mode == Mode.FAULT and rig.status("faults") == 2
 
 
-def test_fault_then_recovery_with_valid_data(arm):
-    measured = np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0])
-    rig = Rig(arm, measured=measured).tick()
-    bad = SphereSet([[1.0, 0.0, 0.3]], [-0.1], [[0.0, 0.0, 0.0]], [0], 0.0, validate=False)
-    rig.set(obstacles=bad)
-    rig.tick(3)
-    assert rig.mode == Mode.FAULT
-    rig.set(obstacles=FAR)
-    rig.tick()
-    assert rig.mode != Mode.FAULT and rig.status[FAULT_ACTIVE] == 0
-    # a second fault episode is counted again
-    rig.set(obstacles=bad)
-    rig.tick()
-    assert rig.mode == Mode.FAULT and rig.status[FAULTS] == 2
-
-
-def test_recovery_from_fault_with_no_obstacles(arm):
-    # regression: zero critical points used to crash joint_virtual_forces (reshape(0, -1))
+def test_recovery_from_a_nan_measured_state_with_no_obstacles(arm, reference):
     measured = np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0])
     rig = Rig(arm, measured=measured, obstacles=SphereSet.empty()).tick()
     rig.set(measured_state=np.r_[np.nan, measured[1:]])
     rig.tick()
     assert rig.mode == Mode.FAULT
     rig.set(measured_state=measured)
-    rig.tick()  # fault cleared -> EVASIVE: eq (10) damping, nothing to push against
-    assert rig.mode == Mode.EVASIVE
+    rig.tick()  # fault cleared -> EVASIVE: nothing to push against
+    assert rig.mode == Mode.EVASIVE and rig.status("fault_active") == 0
     np.testing.assert_allclose(rig.commanded, measured, atol=1e-12)
+    _assert_summary(rig.measured_summary, EMPTY_SUMMARY)
 
 
-def test_obstacle_vanishing_during_evasion_damps(arm, reference):
-    # regression: the person leaving the perceived scene used to crash the evasive step
-    measured, obstacles, _ = CASES["single"]
-    rig = Rig(arm, measured=measured, obstacles=obstacles,
-              measured_report=reference.evaluate(measured[:3], measured[3:], obstacles))
-    rig.tick()
-    x = rig.commanded
-    rig.set(obstacles=SphereSet.empty(), measured_report=DangerReport.empty(3))
-    rig.tick()
-    assert rig.mode == Mode.EVASIVE
-    np.testing.assert_allclose(rig.forces, -FORCES.damping * x[3:], rtol=1e-12)
-
-
-# ------------------------------------------------------------------------------ (f) recovery
-
-HOLD_TICKS = 20  # hold_time 0.02 s at 1 kHz
-
-
-def _evade_once(rig):
-    """Trigger with a synthetic measured report at rest, then let the danger pass."""
-    rig.set(measured_report=_synthetic_report(5.0))
-    rig.tick()
-    assert rig.mode == Mode.EVASIVE
-    rig.set(measured_report=DangerReport.empty(3))
-
-
-def test_recovery_replan_handshake(arm):
+@pytest.mark.parametrize("bad", ["nan_velocity", "inf_position"])
+def test_non_finite_measured_states_are_faults(arm, bad):
     measured = np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0])
-    planned = np.array([0.25, 0.35, -0.05, 0.1, 0.1, 0.1])
-    rig = Rig(arm, measured=measured, planned=planned, plan_id=0)
-    _evade_once(rig)
-    np.testing.assert_allclose(rig.commanded, measured, atol=1e-15)  # at rest, held
-    rig.tick(HOLD_TICKS - 1)
-    assert rig.replan_request == 0 and rig.mode == Mode.EVASIVE
-    rig.tick()  # hold_time of calm at rest: the request
-    assert rig.replan_request == 1
-    assert rig.status[REPLANS] == 1
-    assert rig.mode == Mode.EVASIVE
-    # no answer from the planner: keep holding, no further request
-    rig.tick(3 * HOLD_TICKS)
-    assert rig.replan_request == 1 and rig.mode == Mode.EVASIVE
-    np.testing.assert_allclose(rig.commanded, measured, atol=1e-15)
-    # the planner answers with plan 1: back to NOMINAL, then the new plan is followed
-    rig.set(plan_id=1)
+    rig = Rig(arm, measured=measured).tick()
+    value = (np.r_[measured[:4], np.nan, 0.0] if bad == "nan_velocity"
+             else np.r_[np.inf, measured[1:]])
+    rig.set(measured_state=value)
+    rig.tick(3)
+    assert rig.mode == Mode.FAULT and rig.status("faults") == 1
+
+
+# -------------------------------------------------------------------- (e) the replan protocol
+
+
+def _evade_from_the_plan(arm, **kwargs):
+    """The plan (held at a state in danger) triggers on tick 0; the arm, at rest far from the
+    obstacle, is seeded there and stays: calm from tick 1 on."""
+    rig = Rig(arm, measured=SAFE_AT_REST, plan=_plan([DANGER_AT_REST]), obstacles=OBSTACLE_A,
+              **kwargs)
     rig.tick()
-    assert rig.mode == Mode.NOMINAL
-    rig.tick()
-    np.testing.assert_array_equal(rig.commanded, planned)
-    assert rig.replan_request == 1
+    assert rig.mode == Mode.EVASIVE and rig.status("evasive_onsets") == 1
+    np.testing.assert_array_equal(rig.commanded, SAFE_AT_REST)
+    return rig
 
 
-def test_no_replan_while_the_arm_moves(arm):
-    measured = np.array([0.2, 0.3, -0.1, 0.05, 0.0, 0.0])  # 0.05 rad/s > rest_speed
-    rig = Rig(arm, measured=measured)
-    _evade_once(rig)
-    rig.tick(5 * HOLD_TICKS)
-    assert rig.replan_request == 0 and rig.mode == Mode.EVASIVE
-    # it stops: the hold time starts counting then
-    rig.set(measured_state=np.r_[measured[:3], 0.0, 0.0, 0.0])
-    rig.tick(HOLD_TICKS + 5)
-    assert rig.replan_request == 1
-
-
-def test_no_replan_while_danger_persists(arm):
-    rig = Rig(arm, measured=np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0]))
-    _evade_once(rig)
-    rig.set(measured_report=_synthetic_report(0.31))
-    rig.tick(3 * HOLD_TICKS)
-    assert rig.replan_request == 0
-
-
-# ------------------------------------------------------------------------- (g) livelock bound
-
-
-def test_livelock_bound_holds_and_reports_the_goal_unreachable(arm, reference):
-    measured = np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0])
-    rig = Rig(arm, measured=measured, max_replans=1)
-    _evade_once(rig)
-    rig.tick(HOLD_TICKS)
-    assert rig.replan_request == 1
-    rig.set(plan_id=1)
-    rig.tick()
-    assert rig.mode == Mode.NOMINAL
-    # the same obstacle again
-    _evade_once(rig)
-    assert rig.status[ONSETS] == 2
-    rig.tick(HOLD_TICKS)
-    assert rig.mode == Mode.HOLDING
-    status = rig.status
-    assert status[UNREACHABLE] == 1
-    assert status[REPLANS] == 1 and rig.replan_request == 1  # no further request
-    # An obstacle still within D_max (but calm, DI < DI_t): it keeps holding, no request.
-    x = rig.commanded
-    tip = reference.robot_sphere_centres(x[:3])[-1]
-    lingering = _obstacles([tip + [0.0, 0.0, 0.065 + 0.05 + 0.12]])
-    report = reference.evaluate(x[:3], np.zeros(3), lingering)
-    assert report.min_distance < PARAMS.d_max and report.max_di < PARAMS.threshold
-    rig.set(obstacles=lingering, measured_report=report)
-    rig.tick(3 * HOLD_TICKS)
-    assert rig.mode == Mode.HOLDING and rig.replan_request == 1
-    # while holding it still evades when danger returns (here: a sphere right above link1)
-    x = rig.commanded
-    rot = np.array([math.cos(x[0]), math.sin(x[0])])
-    p = 0.15 * rot + np.array([-math.sin(x[0]), math.cos(x[0])]) * 0.17
-    near = _obstacles([[p[0], 0.0, p[1]]])
-    assert reference.evaluate(x[:3], x[3:], near).max_di > PARAMS.threshold
-    rig.set(obstacles=near)
-    rig.tick()
-    assert rig.mode == Mode.HOLDING
-    assert rig.forces[0] < -1.0  # eq (7) pushes joint 1 down, away from the sphere
-
-
-def test_holding_resets_when_the_obstacles_leave(arm):
-    """With the attempts used up, only a scene with nothing within D_max (a new situation)
-    brings a replan; a finished task also resets the attempts."""
-    measured = np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0])
-    rig = Rig(arm, measured=measured, max_replans=0)
-    _evade_once(rig)
-    rig.tick(HOLD_TICKS)
-    assert rig.mode == Mode.HOLDING and rig.status[UNREACHABLE] == 1
-    assert rig.replan_request == 0
-    # FAR is nothing within D_max: after one more hold time, a replan (attempts reset).
-    rig.tick(HOLD_TICKS + 2)
-    assert rig.replan_request == 1
-    rig.set(plan_id=1)
-    rig.tick()
-    assert rig.mode == Mode.NOMINAL and rig.status[UNREACHABLE] == 0
-
-
-def test_fault_recovery_does_not_use_up_the_replans(arm):
-    measured = np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0])
-    rig = Rig(arm, measured=measured, max_replans=1, stale_timeout=0.005)
-    for k in range(3):  # three perception dropouts in a row, each followed by recovery
-        rig.set(obstacles=_obstacles([[3.0, 0.0, 3.0]], stamp=rig.next_tick_time - 0.01))
-        rig.tick(2)
-        assert rig.mode == Mode.FAULT
-        for _ in range(HOLD_TICKS + 5):
-            rig.set(obstacles=_obstacles([[3.0, 0.0, 3.0]], stamp=rig.next_tick_time))
-            rig.tick()
-        assert rig.replan_request == k + 1
-        rig.set(plan_id=k + 1)
+def _request_after_hold(rig, modes=MODES):
+    """Ticks through hold_time of calm; returns the request made then."""
+    for _ in range(HOLD_TICKS - 1):
         rig.tick()
+        assert rig.request.request_id == 0 and rig.status("awaiting_plan") == 0
+    rig.tick()
+    request = rig.request
+    assert request.request_id == 1
+    assert rig.status("replan_requests") == 1 and rig.status("awaiting_plan") == 1
+    return request
+
+
+def test_calm_requests_a_replan_and_adopts_the_answer(arm, reference):
+    rig = _evade_from_the_plan(arm)
+    # the arm settles a little off the command (at rest): the request starts at the COMMANDED
+    # configuration, the one the safety trajectory holds
+    rig.set(measured_state=SAFE_AT_REST + np.r_[0.004, -0.003, 0.002, 0.0, 0.0, 0.0])
+    request = _request_after_hold(rig)
+    t_request = rig.last_tick_time
+    assert t_request == pytest.approx(HOLD_TICKS * DT)
+    assert request.time == pytest.approx(t_request)
+    assert request.deadline == pytest.approx(t_request + MODES.replan_timeout)
+    np.testing.assert_array_equal(request.q_start, rig.commanded[:3])
+    np.testing.assert_array_equal(request.q_start, SAFE_AT_REST[:3])
+    np.testing.assert_array_equal(request.obstacles.p_WC, OBSTACLE_A.p_WC)
+    np.testing.assert_array_equal(request.obstacles.radii, OBSTACLE_A.radii)
+    assert request.obstacles.stamp == OBSTACLE_A.stamp
+    assert rig.mode == Mode.EVASIVE
+    # no answer yet (the answer input still carries plan 0): keep waiting, no new request
+    rig.tick(5)
+    assert rig.request.request_id == 1 and rig.mode == Mode.EVASIVE
+    assert rig.status("awaiting_plan") == 1
+
+    # the answer: a rest-to-rest move away from the obstacle
+    q0, q1, duration = SAFE_AT_REST[:3], SAFE_AT_REST[:3] + [0.02, -0.015, 0.025], 0.03
+    trajectory = PiecewisePolynomial.CubicHermite([0.0, duration], np.c_[q0, q1],
+                                                  np.zeros((3, 2)))
+    velocity = trajectory.derivative(1)
+    assert np.abs(velocity.vector_values(np.linspace(0, duration, 31))).max() < V_LIM.min()
+    rig.set(answer=PlanAnswer(1, PlanStatus.OK, trajectory))
+    rig.tick()
+    t_adopt = rig.last_tick_time
+    assert rig.mode == Mode.NOMINAL
+    assert rig.status("plan_id") == 1 and rig.status("replans_executed") == 1
+    assert rig.status("awaiting_plan") == 0 and rig.status("goal_unreachable") == 0
+    assert rig.status("plan_complete") == 0
+    np.testing.assert_allclose(rig.commanded, np.r_[q0, 0, 0, 0], rtol=0, atol=1e-12)
+    # the commanded state follows the new trajectory from the adoption time
+    for k in range(1, 36):
+        rig.tick()
+        tau = rig.last_tick_time - t_adopt
+        assert tau == pytest.approx(k * DT)
+        expected = np.r_[trajectory.value(min(tau, duration)).ravel(),
+                         velocity.value(min(tau, duration)).ravel()]
+        if tau >= duration - 1e-9:
+            expected[3:] = 0.0  # at rest at the end
         assert rig.mode == Mode.NOMINAL
-    assert rig.status[FAULTS] == 3 and rig.status[UNREACHABLE] == 0
+        np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(rig.planned_state, expected, rtol=0, atol=1e-12)
+        assert rig.status("plan_complete") == (1.0 if tau >= duration - 1e-9 else 0.0)
+        # the look-ahead on the new plan: its state one tick later
+        tau_next = min(tau + DT, duration)
+        nxt = np.r_[trajectory.value(tau_next).ravel(),
+                    velocity.value(tau_next).ravel() * (tau_next < duration - 1e-9)]
+        assert rig.planned_summary["max_danger_index"][0] == pytest.approx(
+            _max_di(reference, nxt, OBSTACLE_A), rel=1e-9, abs=1e-15)
+    np.testing.assert_allclose(rig.commanded, np.r_[q1, 0, 0, 0], rtol=0, atol=1e-12)
+    assert rig.request.request_id == 1 and rig.status("replan_requests") == 1
 
 
-# ---------------------------------------------------------------------------- (h) disabled
+def test_no_safe_path_holds_and_backs_off(arm):
+    rig = _evade_from_the_plan(arm)
+    _request_after_hold(rig)
+    rig.set(answer=PlanAnswer(1, PlanStatus.NO_SAFE_PATH, reason="blocked"))
+    rig.tick()
+    t_refused = rig.last_tick_time
+    assert rig.mode == Mode.HOLDING
+    assert rig.status("goal_unreachable") == 1 and rig.status("replans_rejected") == 1
+    assert rig.status("awaiting_plan") == 0 and rig.status("replans_executed") == 0
+    np.testing.assert_array_equal(rig.commanded, SAFE_AT_REST)  # still holding at rest
+    # calm all along: the second request waits for the back-off, not only the hold time
+    backoff_ticks = round(MODES.backoff_initial / DT)
+    assert backoff_ticks > HOLD_TICKS
+    for _ in range(backoff_ticks - 1):
+        rig.tick()
+        assert rig.request.request_id == 1, rig.last_tick_time
+        assert rig.mode == Mode.HOLDING
+    rig.tick()
+    request = rig.request
+    assert request.request_id == 2
+    assert request.time == pytest.approx(t_refused + MODES.backoff_initial)
+    assert request.deadline == pytest.approx(request.time + MODES.replan_timeout)
+    assert rig.status("replan_requests") == 2 and rig.status("awaiting_plan") == 1
+    assert rig.status("replans_rejected") == 1 and rig.status("goal_unreachable") == 1
+    # the stale answer (id 1) is not taken for request 2
+    rig.tick(3)
+    assert rig.mode == Mode.HOLDING and rig.status("replans_rejected") == 1
+
+
+@pytest.mark.parametrize("bad", ["missing", "two_joints", "nan"])
+def test_an_ok_answer_that_cannot_be_executed_is_refused(arm, bad):
+    """An OK answer without a usable trajectory (none, the wrong number of joints, NaN) is
+    taken as "no safe path": the arm holds and retries, the tick never raises."""
+    rig = _evade_from_the_plan(arm)
+    _request_after_hold(rig)
+    q0 = SAFE_AT_REST[:3]
+    if bad == "missing":
+        trajectory = None
+    elif bad == "two_joints":
+        trajectory = PiecewisePolynomial.CubicHermite([0.0, 0.1], np.c_[q0[:2], q0[:2]],
+                                                      np.zeros((2, 2)))
+    else:
+        trajectory = PiecewisePolynomial.CubicHermite([0.0, 0.1], np.c_[q0, q0 * np.nan],
+                                                      np.zeros((3, 2)))
+    rig.set(answer=PlanAnswer(1, PlanStatus.OK, trajectory))
+    rig.tick()
+    assert rig.mode == Mode.HOLDING
+    assert rig.status("replans_rejected") == 1 and rig.status("replans_executed") == 0
+    assert rig.status("plan_id") == 0 and rig.status("goal_unreachable") == 1
+    np.testing.assert_array_equal(rig.commanded, SAFE_AT_REST)
+
+
+def test_unanswered_request_times_out(arm):
+    rig = _evade_from_the_plan(arm)
+    request = _request_after_hold(rig)
+    deadline_ticks = round((request.deadline - rig.last_tick_time) / DT)
+    for _ in range(deadline_ticks):  # up to and including the deadline: still waiting
+        rig.tick()
+        assert rig.status("replans_timed_out") == 0 and rig.mode == Mode.EVASIVE
+        assert rig.status("awaiting_plan") == 1
+    assert rig.last_tick_time == pytest.approx(request.deadline)
+    rig.tick()  # the first tick after the deadline
+    assert rig.status("replans_timed_out") == 1
+    assert rig.mode == Mode.HOLDING and rig.status("goal_unreachable") == 1
+    assert rig.status("awaiting_plan") == 0
+    # a late OK answer for the timed-out request is not adopted
+    trajectory = PiecewisePolynomial.CubicHermite(
+        [0.0, 0.02], np.c_[SAFE_AT_REST[:3], SAFE_AT_REST[:3] + 0.01], np.zeros((3, 2)))
+    rig.set(answer=PlanAnswer(1, PlanStatus.OK, trajectory))
+    rig.tick(5)
+    assert rig.mode == Mode.HOLDING and rig.status("plan_id") == 0
+
+
+def test_a_timed_out_answer_counts_as_timed_out(arm):
+    rig = _evade_from_the_plan(arm)
+    _request_after_hold(rig)
+    rig.set(answer=PlanAnswer(1, PlanStatus.TIMED_OUT, reason="planner budget"))
+    rig.tick()
+    assert rig.mode == Mode.HOLDING and rig.status("goal_unreachable") == 1
+    assert rig.status("replans_timed_out") == 1 and rig.status("replans_rejected") == 0
+    assert rig.status("awaiting_plan") == 0
+
+
+def test_no_request_while_the_measured_arm_moves(arm):
+    """``at_rest`` needs the measured speed too: the command holds still, the arm does not."""
+    rig = _evade_from_the_plan(arm)
+    rig.set(measured_state=SAFE_AT_REST + np.r_[0, 0, 0, 0, 0, 2 * REST_SPEED])
+    rig.tick(3 * HOLD_TICKS)
+    assert rig.request.request_id == 0 and rig.mode == Mode.EVASIVE
+    np.testing.assert_array_equal(rig.commanded, SAFE_AT_REST)
+    rig.set(measured_state=SAFE_AT_REST)
+    _request_after_hold(rig)
+
+
+def test_danger_at_the_measured_state_keeps_evading_and_blocks(arm, reference):
+    """``acting_di`` takes the measured state too: the commanded state is safe at rest but the
+    measured one (at rest) is in danger, so no replan; at rest in danger for blocked_time the
+    goal is reported unreachable (HOLDING)."""
+    modes = ModeParams(threshold=PARAMS.threshold, dt=DT, hold_time=0.02, blocked_time=0.03,
+                       replan_timeout=0.03, backoff_initial=0.05, backoff_cap=0.2)
+    rig = _evade_from_the_plan(arm, modes=modes)
+    assert _max_di(reference, DANGER_AT_REST, OBSTACLE_A) > PARAMS.threshold
+    rig.set(measured_state=DANGER_AT_REST)
+    blocked_ticks = round(modes.blocked_time / DT)
+    rig.tick(blocked_ticks - 1)
+    assert rig.mode == Mode.EVASIVE and rig.request.request_id == 0
+    rig.tick()
+    assert rig.mode == Mode.HOLDING and rig.status("goal_unreachable") == 1
+    rig.tick(3 * HOLD_TICKS)
+    assert rig.request.request_id == 0
+    np.testing.assert_array_equal(rig.commanded, SAFE_AT_REST)  # nothing to push: at rest
+    # the measured danger passes: a request after the hold time
+    rig.set(measured_state=SAFE_AT_REST)
+    _request_after_hold(rig)
+
+
+def test_a_fault_drops_the_pending_request(arm):
+    rig = _evade_from_the_plan(arm)
+    _request_after_hold(rig)
+    rig.set(obstacles=_invalid(rig))
+    rig.tick()
+    assert rig.mode == Mode.FAULT and rig.status("awaiting_plan") == 0
+    rig.set(obstacles=OBSTACLE_A)
+    rig.tick()
+    assert rig.mode == Mode.EVASIVE and rig.status("faults") == 1
+    # an OK answer to the dropped request is not adopted
+    trajectory = PiecewisePolynomial.CubicHermite(
+        [0.0, 0.02], np.c_[SAFE_AT_REST[:3], SAFE_AT_REST[:3] + 0.01], np.zeros((3, 2)))
+    rig.set(answer=PlanAnswer(1, PlanStatus.OK, trajectory))
+    rig.tick(5)
+    assert rig.mode == Mode.EVASIVE and rig.status("plan_id") == 0
+
+
+# ---------------------------------------------------------------------------- (f) disabled
 
 
 def test_disabled_passes_the_plan_through_danger(arm, reference):
-    measured, obstacles, _ = CASES["single"]
-    planned = measured + np.r_[0.05, 0.05, 0.05, 0.0, 0.0, 0.0]
-    report = reference.evaluate(measured[:3], measured[3:], obstacles)
-    rig = Rig(arm, measured=measured, planned=planned, obstacles=obstacles,
-              measured_report=report, planned_report=report, enabled=False)
-    rig.tick(5)
-    assert rig.mode == Mode.NOMINAL
-    np.testing.assert_array_equal(rig.commanded, planned)
-    np.testing.assert_array_equal(rig.forces, np.zeros(3))
-    status = rig.status
-    assert status[ONSETS] == 0 and status[FAULTS] == 0
-    assert status[MAX_DI] == pytest.approx(report.max_di)  # still reported
-
-
-def _lingering(rig, reference):
-    """An obstacle within D_max of the arm's tip but calm (DI < DI_t at rest)."""
-    x = rig.commanded
-    tip = reference.robot_sphere_centres(x[:3])[-1]
-    obstacles = _obstacles([tip + [0.0, 0.0, 0.065 + 0.05 + 0.12]], stamp=rig.next_tick_time)
-    report = reference.evaluate(x[:3], np.zeros(3), obstacles)
-    assert report.min_distance < PARAMS.d_max and report.max_di < PARAMS.threshold
-    return obstacles, report
-
-
-def test_faults_while_holding_give_no_free_replan(arm, reference):
-    """Sensor glitches must not bring back the livelock that max_replans prevents."""
-    measured = np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0])
-    rig = Rig(arm, measured=measured, max_replans=0, stale_timeout=0.005)
-    _evade_once(rig)
-    for _ in range(HOLD_TICKS + 2):  # fresh perception every tick
-        obstacles, report = _lingering(rig, reference)
-        rig.set(obstacles=obstacles, measured_report=report)
+    rows = np.array([[0.0, 0.0, 0.1 + 0.01 * k, 0.2, 0.2, 0.2] for k in range(6)])
+    assert all(_max_di(reference, r, OBSTACLE_A) > PARAMS.threshold for r in rows)
+    assert _max_di(reference, SINGLE_STATE, OBSTACLE_A) > PARAMS.threshold
+    rig = Rig(arm, measured=SINGLE_STATE, plan=_plan(rows), obstacles=OBSTACLE_A,
+              enabled=False)
+    for k in range(len(rows) - 1):
         rig.tick()
-    assert rig.mode == Mode.HOLDING and rig.replan_request == 0
-    for _ in range(3):
-        obstacles, report = _lingering(rig, reference)
-        stale = SphereSet(obstacles.p_WC, obstacles.radii, obstacles.v_WC,
-                          obstacles.obstacle_ids, rig.next_tick_time - 0.01)
-        rig.set(obstacles=stale)
-        rig.tick(2)
-        assert rig.mode == Mode.FAULT
-        for _ in range(3 * HOLD_TICKS):
-            obstacles, report = _lingering(rig, reference)
-            rig.set(obstacles=obstacles, measured_report=report)
-            rig.tick()
-        assert rig.mode == Mode.HOLDING
-    assert rig.replan_request == 0 and rig.status[FAULTS] == 3
+        assert rig.mode == Mode.NOMINAL
+        np.testing.assert_array_equal(rig.commanded, rows[k])
+        np.testing.assert_array_equal(rig.forces, np.zeros(3))
+        assert rig.status("evasive_onsets") == 0 and rig.status("faults") == 0
+        # the danger is still reported: at the measured state and at the plan's next state
+        _assert_summary(rig.measured_summary,
+                        _expected_summary(reference, SINGLE_STATE, OBSTACLE_A, 1))
+        _assert_summary(rig.planned_summary,
+                        _expected_summary(reference, rows[k + 1], OBSTACLE_A, 1))
+    assert rig.request.request_id == 0
 
 
-def test_holding_needs_a_clear_scene_for_the_whole_hold_time(arm, reference):
-    measured = np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0])
-    rig = Rig(arm, measured=measured, max_replans=0)
-    _evade_once(rig)
-    obstacles, report = _lingering(rig, reference)
-    rig.set(obstacles=obstacles, measured_report=report)
-    rig.tick(5 * HOLD_TICKS)
-    assert rig.mode == Mode.HOLDING and rig.replan_request == 0
-    rig.set(obstacles=FAR, measured_report=DangerReport.empty(3))
-    rig.tick(1)  # one clear tick is not a cleared scene
-    rig.set(obstacles=obstacles, measured_report=report)
-    rig.tick(1)
-    assert rig.replan_request == 0
-    rig.set(obstacles=FAR, measured_report=DangerReport.empty(3))
-    rig.tick(HOLD_TICKS - 2)
-    assert rig.replan_request == 0
-    rig.tick(3)
-    assert rig.replan_request == 1
+# ------------------------------------------------------------------------- (g) initialization
+
+
+def test_initial_summaries_report_no_region(arm):
+    rig = Rig(arm, measured=SAFE_AT_REST, num_obstacles=2)  # Initialize only, no tick
+    for summary in (rig.measured_summary, rig.planned_summary):
+        _assert_summary(summary, (0.0, NO_DISTANCE_M, np.zeros(2), np.full(2, -1.0)))
+
+
+def test_initial_command_without_a_measured_state_is_within_the_limits(arm):
+    q_lower = np.array([0.1, -2.6, -2.6])
+    plan_state = np.array([0.5, 0.3, 0.2, 0.0, 0.0, 0.0])
+    rig = Rig(arm, measured=np.full(6, np.nan), plan=_plan([plan_state]), q_lower=q_lower)
+    x = rig.commanded  # after Initialize, before the first tick
+    assert np.all(x[:3] >= q_lower) and np.all(x[:3] <= Q_HI)
+
+
+def test_initial_state(arm):
+    """Before the first tick: commanded = the measured state (clamped), planned = the plan's
+    first state, mode NOMINAL, status zero."""
+    measured = np.array([0.1, 2.9, -0.2, 0.0, 3.0, 0.0])
+    rig = Rig(arm, measured=measured, plan=_plan(MOVING_ROWS))
+    np.testing.assert_array_equal(rig.commanded, _clamp(measured))
+    np.testing.assert_array_equal(rig.planned_state, MOVING_ROWS[0])
+    assert rig.mode == Mode.NOMINAL
+    np.testing.assert_array_equal(rig.parts["status"], np.zeros(len(STATUS_FIELDS)))
+    assert rig.request.request_id == 0
+
+
+# --------------------------------------------------------------------------- (h) validation
+
+
+def _build(arm, **overrides):
+    plant, spheres = arm
+    kwargs = dict(q_lower=Q_LO, q_upper=Q_HI, v_limit=V_LIM)
+    plan = overrides.pop("plan", _plan([np.zeros(6)]))
+    kwargs.update(overrides)
+    return SafetyPlanner(DangerEvaluation(plant, spheres, PARAMS, CAP), FORCES, MODES, plan,
+                         **kwargs)
+
+
+@pytest.mark.parametrize("overrides, match", [
+    (dict(q_lower=Q_LO[:2]), "q_lower must have 3 entries"),
+    (dict(q_upper=np.r_[Q_HI, 1.0]), "q_upper must have 3 entries"),
+    (dict(v_limit=[1.0, 1.0]), "v_limit must have 3 entries"),
+    (dict(v_limit=[1.0, 0.0, 1.0]), "v_limit must be finite and > 0"),
+    (dict(v_limit=[1.0, -1.0, 1.0]), "v_limit must be finite and > 0"),
+    (dict(v_limit=[1.0, np.inf, 1.0]), "v_limit must be finite and > 0"),
+    (dict(q_lower=Q_HI, q_upper=Q_LO), "q_lower must be <= q_upper"),
+    (dict(rest_speed=0.0), "rest_speed and stale_timeout must be > 0"),
+    (dict(stale_timeout=-1.0), "rest_speed and stale_timeout must be > 0"),
+    (dict(plan=_plan([np.zeros(4)])), "initial plan must have 6 columns"),
+    (dict(plan=_plan([np.zeros(7), np.zeros(7)])), "initial plan must have 6 columns"),
+])
+def test_constructor_validation(arm, overrides, match):
+    with pytest.raises(ValueError, match=match):
+        _build(arm, **overrides)
+
+
+def test_constructor_accepts_valid_arguments(arm):
+    planner = _build(arm, num_obstacles=2)
+    assert planner.num_joints == 3
+    assert planner.planner_state_output.size() == sum(SafetyPlanner.state_layout(3, 2))

@@ -21,8 +21,8 @@ from drake_safety.bodies.robot_spheres import LoadRobotSpheres
 from drake_safety.core.danger import TABLE1
 from drake_safety.core.spheres import SphereSet
 from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
+from drake_safety.planning.mode_machine import Mode
 from drake_safety.resources import AddDrakeSafetyPackage
-from drake_safety.systems.safety_planner import Mode
 from drake_safety.systems.safety_visualizer import SafetyVisualizer, di_colour_index
 
 Q = np.array([0.3, -0.4, 0.5])

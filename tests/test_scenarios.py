@@ -13,43 +13,103 @@ from conftest import assert_reproduces_reference
 
 from drake_safety.bodies.robot_spheres import LoadRobotSpheres
 from drake_safety.danger_evaluation import DangerEvaluation
+from drake_safety.planning.mode_machine import Mode
 from drake_safety.run import SUMMARY_KEYS, WriteRunOutputs
 from drake_safety.scenario import LoadScenario
-from drake_safety.systems.safety_planner import Mode
 
 
-def test_clear_with_safety_clears_both_obstacles(runs):
+def test_clear_with_safety_clears_both_obstacles_and_reaches_the_goal(runs):
     s = runs("planar_clear").summary
     assert not s["collision"]
     assert s["min_distance_m"] > 0.05
     assert s["cleared"], s["final_danger_index"]  # ends with every DI below DI_t
-    assert s["evasive_onsets"] >= 1
+    assert s["evasive_onsets"] == 1
     # The arm stays further from the lower, approaching obstacle (paper, Fig. 5).
     d = dict(zip(s["obstacle_names"], s["min_distance_per_obstacle_m"], strict=True))
     assert d["lower"] > d["upper"]
-    # The goal stays out of reach: bounded re-attempts, then hold at the safest place.
-    assert s["goal_unreachable"] and not s["goal_reached"]
-    assert s["replan_requests"] == LoadScenario("planar_clear").safety.max_replans
+    # Once calm it gets a plan around the upper obstacle and reaches its goal.
+    assert s["goal_reached"] and not s["goal_unreachable"]
+    assert s["replans_executed"] == 1 and s["replan_requests"] == 1
+    assert s["planning_time_s"]["calls"] == 1 and s["planning_time_s"]["max"] > 0
+    assert s["time_to_goal_s"] is not None and s["time_to_goal_s"] < s["duration_s"]
     assert s["final_joint_speed_rad_s"] < 0.02
     assert s["joint_limits_respected"]
     assert s["faults"] == 0
 
 
-def test_clear_ends_holding_not_livelocked(runs):
-    """Bounded evade-replan cycles: max_replans attempts, then the arm holds still for good."""
+def test_clear_replans_under_the_upper_obstacle(runs):
+    """The executed replan folds the outer links (q2 well below 0) to pass below the upper
+    obstacle, where the straight way to the goal is unsafe; along it the plan's next state
+    (the one-step-ahead check) stays below DI_t, so the arm never evades again."""
     log = runs("planar_clear").log
-    t, mode, status = log["t"], log["mode"][:, 0], log["status"]
-    max_replans = LoadScenario("planar_clear").safety.max_replans
-    holding = np.flatnonzero(mode == Mode.HOLDING)
-    assert holding.size and mode[-1] == Mode.HOLDING
-    assert (mode[holding[0]:] == Mode.HOLDING).all()  # it never leaves: no livelock
-    # One evasion per plan: the first and each of the max_replans replans.
+    mode, plan_id = log["mode"][:, 0], log["plan_id"][:, 0]
+    replanned = plan_id == 1
+    assert replanned.any() and (mode[replanned] == Mode.NOMINAL).all()
+    assert log["planned_state"][replanned, 1].min() < -0.5
+    threshold = LoadScenario("planar_clear").safety.threshold
+    assert log["max_di_planned"][replanned, 0].max() < threshold
+    assert log["max_di_measured"][replanned, 0].max() < threshold
     onsets = np.count_nonzero((mode[1:] == Mode.EVASIVE) & (mode[:-1] == Mode.NOMINAL))
-    assert onsets == max_replans + 1 == status[-1, 1]
-    assert (status[holding, 0] == max_replans).all()  # no request once holding
-    # While holding the arm is still: the commanded velocity is ~0 after settling.
-    settled = holding[t[holding] > t[holding[0]] + 0.5]
-    assert np.abs(log["commanded_state"][settled, 3:]).max() < 1e-3
+    assert onsets == 1
+
+
+def test_return_completes_after_three_visits(runs):
+    """A person steps into the way three times and stays a step away: each visit is evaded,
+    each calm gets a checked plan, and the task completes (a budget of three replans would
+    have been used up before the last visit)."""
+    r = runs("planar_return")
+    s, log = r.summary, r.log
+    assert not s["collision"]
+    assert s["evasive_onsets"] == 3
+    assert s["replans_executed"] >= 3 and s["replan_requests"] > 3
+    assert s["goal_reached"] and not s["goal_unreachable"]
+    # at the end the person stands within D_max of the arm, with DI well below DI_t
+    scenario = LoadScenario("planar_return")
+    assert s["min_distance_per_obstacle_m"][0] < scenario.safety.d_max
+    assert log["true_distances"][-1, 0] < scenario.safety.d_max
+    assert s["final_danger_index"] < 0.5 * scenario.safety.threshold
+
+
+@pytest.mark.parametrize("name", ["planar_clear", "planar_return"])
+def test_every_executed_plan_was_safe_against_what_it_was_planned_for(runs, name):
+    """Each plan the arm executed, sampled every millisecond by an independent evaluation
+    against the obstacles of its request (moved on at their perceived velocity), keeps DI
+    below the plan limit and so below DI_t."""
+    from drake_safety.planning.problem import PlanStatus
+
+    r = runs(name)
+    sf = r.scenario.safety
+    station = r.diagram.GetSubsystemByName("station")
+    plant = station.GetSubsystemByName("safety_planner").evaluation.plant
+    judge = DangerEvaluation(plant, LoadRobotSpheres(r.scenario.robot.spheres_url),
+                             sf.danger_params(), sf.effective_mass_cap_kg)
+    executed = [rec for rec in r.planning_records if rec.answer.status == PlanStatus.OK]
+    assert len(executed) == r.summary["replans_executed"] >= 1
+    latency = r.scenario.replanner.latency_s
+    for rec in executed:
+        traj, o = rec.answer.trajectory, rec.request.obstacles
+        worst = 0.0
+        for tau in np.r_[np.arange(0.0, traj.end_time(), 1e-3), traj.end_time()]:
+            h = rec.request.time + latency + tau - o.stamp
+            moved = o.moved(o.p_WC + h * o.v_WC, o.v_WC, o.stamp + h)
+            worst = max(worst, judge.evaluate(traj.value(tau).ravel(),
+                                              traj.EvalDerivative(tau, 1).ravel(),
+                                              moved).max_di)
+        assert worst <= rec.answer.di_limit + 1e-9 < sf.threshold
+
+
+def test_a_run_is_deterministic():
+    """The same scenario twice: the same plans, the same motion (the planner is seeded)."""
+    from drake_safety.run import SimulateScenario
+
+    a, b = (SimulateScenario(LoadScenario("planar_return"), duration=6.0) for _ in range(2))
+    assert a.summary["replans_executed"] >= 1
+    np.testing.assert_array_equal(a.log["measured_state"], b.log["measured_state"])
+    np.testing.assert_array_equal(a.log["status"], b.log["status"])
+
+
+def test_return_without_safety_makes_contact(runs):
+    assert runs("planar_return", safety=False).summary["collision"]
 
 
 def test_clear_without_safety_hits_an_obstacle(runs):
@@ -117,7 +177,8 @@ def test_outputs_are_written(runs, tmp_path):
     assert not (tmp_path / "playback.html").exists()  # nothing recorded without meshcat
 
 
-@pytest.mark.parametrize("name", ["planar_clear", "planar_pass", "planar_blocked"])
+@pytest.mark.parametrize("name", ["planar_clear", "planar_pass", "planar_blocked",
+                                  "planar_return"])
 def test_control_path_is_finite_and_bounded(runs, name):
     r = runs(name)
     log = r.log
@@ -149,8 +210,10 @@ def test_tool_position_is_logged_and_the_closest_obstacle_named(runs):
     assert log["obstacle_di"].max() == pytest.approx(s["max_danger_index"])
 
 
-@pytest.mark.parametrize("name", ['planar_clear', 'planar_pass', 'planar_blocked'])
+@pytest.mark.parametrize("name", ["planar_clear", "planar_pass", "planar_blocked",
+                                  "planar_return"])
 @pytest.mark.parametrize("safety", [True, False])
 def test_reproduces_the_reference_summary(runs, name, safety):
-    """No behaviour change: the stored reference (tests/data/reference_summaries.json)."""
+    """The stored reference (tests/data/reference_summaries.json; regenerated only for a
+    deliberate change of behaviour)."""
     assert_reproduces_reference(runs(name, safety=safety).summary, name, safety)

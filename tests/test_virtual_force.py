@@ -130,6 +130,39 @@ def test_forces_scale_with_km_and_damping():
     np.testing.assert_allclose(force, [-8.0, 1.0], rtol=0, atol=1e-14)
 
 
+def test_one_point_one_joint_accepts_scalars_and_columns():
+    # a 1-DoF arm with one critical point: di, dd/dq and qdot may come as scalars or columns
+    for di, grad, qdot in [(0.9, 0.2, 1.5), ([[0.9]], [[0.2]], [[1.5]]),
+                           ([[0.9], [0.4]], [[0.2], [-0.3]], [[1.5]])]:
+        force, case = joint_virtual_forces(di, grad, qdot, P)
+        assert np.shape(force) == (1,) and np.shape(case) == (1,)
+        if np.size(di) == 1:  # eq 7: Km * 0.9
+            assert force[0] == pytest.approx(KM * 0.9, abs=1e-15) and case[0] == 1
+        else:  # eq 8: Km (0.9 - 0.4)
+            assert force[0] == pytest.approx(KM * (0.9 - 0.4), abs=1e-15) and case[0] == 2
+    force, case = joint_virtual_forces([0.1, 0.2], [[0.5, 0.5], [0.5, 0.5]],
+                                       [[0.5], [-1.0]], P)  # a qdot column, no active point
+    np.testing.assert_allclose(force, [-B * 0.5, B * 1.0], rtol=0, atol=1e-15)
+
+
+def test_single_precision_inputs_are_computed_in_double():
+    """float32 DI, gradients and velocities (exactly representable values) give the float64
+    forces of the hand calculation, not float32-rounded ones (gains 0.3, 0.7, 0.1 are not
+    representable in float32)."""
+    p = VirtualForceParams(km=0.3, damping=0.7, extra_damping=0.1, activation=ACTIVATION,
+                           min_gradient=MIN_GRADIENT, max_acceleration=50.0)
+    di = np.float32([0.5, 0.75])
+    grad = np.float32([[0.25, -0.5, 0.0], [0.5, 0.25, 0.0]])
+    qdot = np.float32([0.5, -0.25, 1.5])
+    force, case = joint_virtual_forces(di, grad, qdot, p)
+    assert force.dtype == np.float64
+    np.testing.assert_array_equal(case, [1, 2, 0])
+    np.testing.assert_allclose(force, [0.3 * 0.75 - 0.1 * 0.5,            # eq 7 + B_x
+                                       0.3 * (0.75 - 0.5) - 0.1 * -0.25,  # eq 8 + B_x
+                                       -0.7 * 1.5],                       # eq 10
+                               rtol=1e-14, atol=0)
+
+
 # ------------------------------------------------------------------------ joint_accelerations
 
 
@@ -183,6 +216,21 @@ def test_integrate_position_clamp_zeroes_outward_velocity_only():
     # joint 2: 0.1 + 0.01 - 0.015 = 0.095 > 0.09, but v = 1 - 3 = -2 already points inward: kept
     np.testing.assert_allclose(q1, [0.11, 0.195, 0.09], rtol=0, atol=1e-15)
     np.testing.assert_allclose(v1, [0.0, 0.0, -2.0], rtol=0, atol=1e-15)
+
+
+def test_integrate_slow_velocities_at_the_limits():
+    """|v| < 1 rad/s: at the lower limit an inward velocity is kept, at the upper limit an
+    outward one is zeroed (the mirror image of the test above)."""
+    q = np.array([0.2, 0.5])
+    v = np.array([-1.0, 0.5])
+    a = np.array([150.0, 0.0])
+    lo = np.array([0.199, -1.0])
+    hi = np.array([1.0, 0.502])
+    q1, v1 = integrate_commanded_state(q, v, a, 0.01, lo, hi, np.full(2, 5.0))
+    # joint 0: 0.2 - 0.01 + 0.0075 = 0.1975 < 0.199, but v = -1 + 1.5 = 0.5 points inward: kept
+    # joint 1: 0.5 + 0.005 = 0.505 > 0.502 going up at 0.5 -> q = 0.502, v = 0
+    np.testing.assert_allclose(q1, [0.199, 0.502], rtol=0, atol=1e-15)
+    np.testing.assert_allclose(v1, [0.5, 0.0], rtol=0, atol=1e-15)
 
 
 def test_integrate_at_rest_with_zero_acceleration_stays_put():

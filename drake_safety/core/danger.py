@@ -167,6 +167,6 @@ def danger_index(d, v, i, p: DangerParams):
     f_v = np.asarray(velocity_factor(v, p))
     f_i = np.asarray(inertia_factor(i, p))
     nonzero = (f_d > 0) & (f_v > 0) & (f_i > 0)
-    with np.errstate(over="ignore"):
+    with np.errstate(over="ignore", invalid="ignore"):  # 0 * inf is discarded by where
         di = np.where(nonzero, f_d * f_v * f_i, 0.0)
     return _result(np.minimum(di, np.finfo(float).max))

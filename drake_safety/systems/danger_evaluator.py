@@ -1,11 +1,10 @@
 """DangerEvaluator: robot state + perceived SphereSet -> DangerReport (eqs 1-6 per critical point).
 
-A thin system around ``DangerEvaluation``. The diagram uses two: one on the measured state and
-one on the task planner's proposed next state (the paper's trigger looks at both). The planned
-one is only needed while the plan drives the arm (NOMINAL): given ``active_modes``, the system
-reads the safety planner's mode and, in any other mode, reports no critical points instead of
-evaluating (the planner checks the planned state's validity itself), which saves a full
-evaluation per tick while evasive, holding or stopped.
+A thin system around ``DangerEvaluation``, for a diagram of your own that needs the danger index
+of some state (the safety diagram evaluates inside its SafetyPlanner, which needs the numbers
+in the same tick). Given ``active_modes``, the system reads a ``mode`` input (e.g. the safety
+diagram's exported mode) and, in any other mode, reports no critical points instead of
+evaluating.
 """
 
 from __future__ import annotations
@@ -15,7 +14,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
 from drake_safety.core.spheres import SphereSet
-from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
+from drake_safety.danger_evaluation import DangerEvaluation, DangerReport, WorstPerObstacle
 
 
 class DangerEvaluator(LeafSystem):
@@ -100,13 +99,7 @@ class DangerEvaluator(LeafSystem):
 
     def _worst_per_obstacle(self, report: DangerReport):
         """(DI, region) of the worst critical point per obstacle id 0..k-1."""
-        di = np.zeros(self._k)
-        region = np.full(self._k, -1.0)
-        for row in np.flatnonzero((report.obstacle >= 0) & (report.obstacle < self._k)):
-            k = report.obstacle[row]
-            if report.di[row] > di[k]:  # no danger, no region: -1 while DI = 0
-                di[k], region[k] = report.di[row], report.region[row]
-        return di, region
+        return WorstPerObstacle(report, self._k)
 
     def _calc_summary(self, context, output: BasicVector):
         report = self.report_output.Eval(context)

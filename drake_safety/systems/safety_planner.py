@@ -1,51 +1,47 @@
-"""SafetyPlanner: the paper's safety system (section II.C) as a discrete LeafSystem at 1 kHz.
+"""SafetyPlanner: the paper's safety system (section II.C) as one discrete LeafSystem at 1 kHz.
 
-Every control tick (DESIGN.md, "The algorithm as this project reads the paper"):
+Each control tick it
 
-* NOMINAL: the planned state passes through. If the danger report at the planner's proposed
-  next state or at the measured state has DI > DI_t, the plan is discarded: the commanded
-  state [q_c; qdot_c] is seeded with the measured state and the mode becomes EVASIVE.
-* EVASIVE: danger is evaluated at the commanded state (the same ``DangerEvaluation`` the
-  DangerEvaluator wraps), the per-joint virtual forces of eqs (7), (8), (10) give
-  qddot_j = F_j / M_jj, and the commanded state is integrated and clamped (virtual_force.py).
-  Once every DI (commanded and measured) stays below DI_t with the arm at rest for
-  ``hold_time_s``, a replan is requested; the planner answers with a plan whose id matches the
-  request, and the mode returns to NOMINAL.
-* HOLDING: evasive motion continues (the arm still evades if danger returns) but the goal is
-  reported unreachable. Entered (a) when the danger-triggered replans since the task last
-  completed reach ``max_replans``: evading again and again on the same obstacle never becomes
-  a livelock; or (b) when the arm has been at rest for ``blocked_time_s`` with DI still above
-  DI_t: the safety trajectory found the "safest" stable place but cannot clear the obstacles
-  (paper Fig. 6). From (b) a calm hold leads to a replan while attempts remain. With attempts
-  used up, only a scene with no obstacle within D_max of the arm for ``hold_time_s`` (a new
-  situation) resets them and requests a replan.
-* FAULT: NaN/inf in any input, an invalid SphereSet or a danger report with problems, or
-  perception older than ``stale_timeout_s`` => a controlled stop (eq 10 damping on every joint
-  at the commanded state) and a fault recorded. When valid, fresh data returns the mode goes
-  to EVASIVE (HOLDING if the goal was already unreachable), from where the normal recovery
-  (rest, hold, replan) resumes the task. A replan that only recovers from a fault that
-  interrupted a plan does not count against ``max_replans``; a fault during an evasion or
-  while holding gives no free replan (glitches must not bring the livelock back).
+1. evaluates the danger (eqs 1-6, ``DangerEvaluation``) at the measured state and, by mode,
+   at the plan's next state (NOMINAL: the paper's one-step-ahead trigger) or at the commanded
+   state (EVASIVE, HOLDING: the state the safety trajectory integrates);
+2. runs the mode machine (planning/mode_machine.py: NOMINAL, EVASIVE, HOLDING, FAULT; the
+   replan request and its answer, the timeout and the back-off);
+3. acts: follows the plan; or one step of the safety trajectory (per-joint virtual forces of
+   eqs 7, 8, 10, qddot_j = F_j / M_jj, integrated and clamped: core/virtual_force.py); or a
+   controlled stop (eq 10 damping on every joint); or adopts an answered plan.
 
-The attempt count is reset when the task planner reports its plan complete in NOMINAL.
+It executes the plan itself (a table sampled at the control period, planning/task_plan.py), so
+the tick has no separate task-planner system; replans come from the ``Replanner`` system
+through the ``request`` / ``answer`` ports, off the tick.
+
+State: the mode machine's frozen ``ModeState``, the ``ActivePlan``, the last request and the
+reports are abstract state; every number the PID and the loggers read is one discrete vector
+(``planner_state``, evaluated in C++ with no Python call), laid out by ``state_layout``:
+
+    commanded [q_c; qdot_c] (2n) | virtual forces (n) | mode (1) | status (STATUS_FIELDS) |
+    planned [q; qdot] now (2n) | measured summary (2 + 2K) | planned summary (2 + 2K)
+
+where a summary is [max DI, min distance (1e3 m with none), DI per obstacle id (K), body region
+of that obstacle's worst point (K, -1 while its DI is 0)], taken at the measured state and at
+the plan's next state (the latter only in NOMINAL; zeros and 1e3 m otherwise).
 
 Why integrate a commanded state rather than the measured one, and why points act only above
 DI_t: see DESIGN.md (the literal readings diverge or never settle). Eq (10)'s qdot is the
-commanded joint velocity, the one the safety trajectory integrates (the PID makes the measured
-velocity follow it).
+commanded joint velocity (the PID makes the measured velocity follow it).
 
 Nothing this system outputs is NaN or unbounded: the commanded state is clamped to the joint
-limits and velocity limits, and the virtual forces are bounded by Km times the largest finite DI
-(the contact floor keeps DI finite) and the acceleration limit.
+limits and velocity limits, the virtual forces are bounded by Km times the largest finite DI
+(the contact floor keeps DI finite) and the acceleration limit, and a NaN input is a fault.
 """
 
 from __future__ import annotations
 
-import enum
+import dataclasses
 
 import numpy as np
 from pydrake.common.value import AbstractValue
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import LeafSystem
 
 from drake_safety.core.spheres import SphereSet
 from drake_safety.core.virtual_force import (
@@ -54,60 +50,51 @@ from drake_safety.core.virtual_force import (
     joint_accelerations,
     joint_virtual_forces,
 )
-from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
+from drake_safety.danger_evaluation import DangerEvaluation, DangerReport, WorstPerObstacle
+from drake_safety.planning import mode_machine
+from drake_safety.planning.mode_machine import Action, Mode, ModeParams, ModeState, Tick
+from drake_safety.planning.problem import PlanAnswer, PlanStatus, ReplanRequest
+from drake_safety.planning.task_plan import ActivePlan
+from drake_safety.systems.replanner import NoRequest
 
-
-class Mode(enum.IntEnum):
-    NOMINAL = 0
-    EVASIVE = 1
-    HOLDING = 2
-    FAULT = 3
-
-
-# Layout of the scalar part of the discrete state (after q_c, qdot_c, forces).
-_SCALARS = (
-    "mode", "hold_timer", "replan_requests", "evasive_onsets", "faults", "goal_unreachable",
-    "max_di", "fault_active", "awaiting_plan", "attempts", "stuck_timer", "after_fault",
-    "clear_timer",
+#: The status block of ``planner_state`` (and the ``status`` output), in order.
+STATUS_FIELDS = (
+    "replan_requests", "evasive_onsets", "faults", "goal_unreachable", "max_di",
+    "fault_active", "replans_executed", "replans_rejected", "replans_timed_out",
+    "awaiting_plan", "plan_id", "plan_complete",
 )
-_S = {name: k for k, name in enumerate(_SCALARS)}
+_STATUS = {name: k for k, name in enumerate(STATUS_FIELDS)}
+#: min distance reported with no critical point [m].
+NO_DISTANCE_M = 1e3
 
 
 class SafetyPlanner(LeafSystem):
-    """The virtual-force, joint-space, one-step-ahead safety planner.
+    """The virtual-force, joint-space, one-step-ahead safety planner, with the plan it guards.
 
     Input ports:
         measured_state: [q; qdot] of the arm (2n).
-        planned_state: the task planner's [q; qdot] at the current time (2n).
-        plan_id: the id of the plan the task planner is executing (1).
-        plan_complete: 1 once the task planner's current plan has run to its end (1).
-        planned_report: DangerReport at the planner's proposed next state (abstract).
-        measured_report: DangerReport at the measured state (abstract).
         obstacles: the perceived SphereSet (abstract).
+        answer: the replanner's PlanAnswer (abstract; read only while a request is pending).
 
     Output ports:
-        commanded_state: [q_c; qdot_c] for the PID (2n).
-        mode: Mode as a number (1).
-        virtual_forces: F_j of eqs (7), (8), (10) of the last evasive tick, 0 otherwise (n).
-        replan_request: count of replans requested (1); the task planner replans when it
-            exceeds its plan id.
-        status: [replan_requests, evasive_onsets, faults, goal_unreachable, max_di,
-            fault_active] (6); max_di is the largest DI the planner acted on this tick (at the
-            planned next state in NOMINAL, at the commanded state otherwise, 0 in FAULT).
-        commanded_report: DangerReport at the commanded state (abstract, for visualisation).
+        planner_state: the discrete vector of the module docstring (C++, no Python call).
+        request: the last ReplanRequest (abstract).
+        commanded_report, measured_report: DangerReports of this tick (abstract).
+        mode_state: the mode machine's ModeState (abstract).
     """
 
-    def __init__(self, evaluation: DangerEvaluation, forces: VirtualForceParams, *,
-                 threshold: float, q_lower, q_upper, v_limit, control_period: float = 1e-3,
-                 hold_time: float = 0.5, rest_speed: float = 0.02, max_replans: int = 3,
-                 stale_timeout: float = 0.05, blocked_time: float = 2.0,
-                 enabled: bool = True):
+    def __init__(self, evaluation: DangerEvaluation, forces: VirtualForceParams,
+                 modes: ModeParams, initial_plan: ActivePlan, *, q_lower, q_upper, v_limit,
+                 num_obstacles: int = 1, rest_speed: float = 0.02,
+                 stale_timeout: float = 0.05, enabled: bool = True):
         super().__init__()
         n = evaluation.nv
         self._n = n
         self._evaluation = evaluation
         self._forces = forces
-        self._threshold = float(threshold)
+        self._modes = modes
+        self._threshold = modes.threshold
+        self._dt = modes.dt
         self._q_lower = np.asarray(q_lower, float)
         self._q_upper = np.asarray(q_upper, float)
         self._v_limit = np.asarray(v_limit, float)
@@ -119,258 +106,252 @@ class SafetyPlanner(LeafSystem):
             raise ValueError("SafetyPlanner v_limit must be finite and > 0")
         if not (self._q_lower <= self._q_upper).all():
             raise ValueError("SafetyPlanner q_lower must be <= q_upper")
-        if not (control_period > 0 and hold_time >= 0 and rest_speed > 0 and stale_timeout > 0
-                and max_replans >= 0 and blocked_time > 0):
-            raise ValueError("SafetyPlanner timing parameters must be positive")
-        self._dt = float(control_period)
-        self._hold_time = float(hold_time)
+        if not (rest_speed > 0 and stale_timeout > 0):
+            raise ValueError("SafetyPlanner rest_speed and stale_timeout must be > 0")
+        if initial_plan.table.shape[1] != 2 * n:
+            raise ValueError(f"SafetyPlanner initial plan must have {2 * n} columns")
         self._rest_speed = float(rest_speed)
-        self._max_replans = int(max_replans)
         self._stale_timeout = float(stale_timeout)
-        self._blocked_time = float(blocked_time)
-        self._d_max = evaluation.params.d_max
         self._enabled = bool(enabled)
+        self._k = max(int(num_obstacles), 1)
+        self._layout = self.state_layout(n, self._k)
+        self._offsets = np.cumsum((0,) + self._layout)
+        self._empty_report = DangerReport.empty(n, 0.0, evaluation.link_names)
 
-        empty = DangerReport.empty(n)
         self.measured_state_input = self.DeclareVectorInputPort("measured_state", 2 * n)
-        self.planned_state_input = self.DeclareVectorInputPort("planned_state", 2 * n)
-        self.plan_id_input = self.DeclareVectorInputPort("plan_id", 1)
-        self.plan_complete_input = self.DeclareVectorInputPort("plan_complete", 1)
-        self.planned_report_input = self.DeclareAbstractInputPort(
-            "planned_report", AbstractValue.Make(empty))
-        self.measured_report_input = self.DeclareAbstractInputPort(
-            "measured_report", AbstractValue.Make(empty))
         self.obstacles_input = self.DeclareAbstractInputPort(
             "obstacles", AbstractValue.Make(SphereSet.empty()))
+        self.answer_input = self.DeclareAbstractInputPort(
+            "answer", AbstractValue.Make(PlanAnswer(0, PlanStatus.OK)))
 
-        self._xs = self.DeclareDiscreteState(3 * n + len(_SCALARS))
-        self._report_index = self.DeclareAbstractState(AbstractValue.Make(empty))
+        self._x_index = self.DeclareDiscreteState(int(self._offsets[-1]))
+        self._mode_index = self.DeclareAbstractState(AbstractValue.Make(ModeState()))
+        self._plan_index = self.DeclareAbstractState(AbstractValue.Make(initial_plan))
+        self._request_index = self.DeclareAbstractState(AbstractValue.Make(NoRequest(n)))
+        self._commanded_report_index = self.DeclareAbstractState(
+            AbstractValue.Make(self._empty_report))
+        self._measured_report_index = self.DeclareAbstractState(
+            AbstractValue.Make(self._empty_report))
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._dt, 0.0, self._update)
 
-        def slice_port(name, start, size):
-            def calc(context, output: BasicVector):
-                output.SetFromVector(context.get_discrete_state(self._xs).value()[
-                    start:start + size])
-            return self.DeclareVectorOutputPort(
-                name, size, calc, prerequisites_of_calc={self.xd_ticket()})
-
-        self.commanded_state_output = slice_port("commanded_state", 0, 2 * n)
-        self.virtual_forces_output = slice_port("virtual_forces", 2 * n, n)
-        base = 3 * n
-        self.mode_output = slice_port("mode", base + _S["mode"], 1)
-        self.replan_request_output = slice_port("replan_request", base + _S["replan_requests"], 1)
-
-        def calc_status(context, output: BasicVector):
-            output.SetFromVector(self.status_from_state(
-                context.get_discrete_state(self._xs).value()))
-
-        self.status_output = self.DeclareVectorOutputPort(
-            "status", 6, calc_status, prerequisites_of_calc={self.xd_ticket()})
+        self.planner_state_output = self.DeclareStateOutputPort("planner_state", self._x_index)
+        self.request_output = self.DeclareStateOutputPort("request", self._request_index)
         self.commanded_report_output = self.DeclareStateOutputPort(
-            "commanded_report", self._report_index)
-        # The whole discrete state, evaluated in C++ (no Python call): the diagram splits it
-        # with a Demultiplexer for the PID and the loggers (see state_layout).
-        self.planner_state_output = self.DeclareStateOutputPort("planner_state", self._xs)
+            "commanded_report", self._commanded_report_index)
+        self.measured_report_output = self.DeclareStateOutputPort(
+            "measured_report", self._measured_report_index)
+        self.mode_state_output = self.DeclareStateOutputPort("mode_state", self._mode_index)
+
+    # ------------------------------------------------------------------------------ layout
 
     @staticmethod
-    def state_layout(n: int) -> tuple[int, ...]:
-        """Sizes of the pieces of ``planner_state``: commanded [q_c; qdot_c] (2n), virtual
-        forces (n), mode (1), the other scalars (mode is the first scalar)."""
-        return (2 * n, n, 1, len(_SCALARS) - 1)
+    def state_layout(n: int, num_obstacles: int = 1) -> tuple[int, ...]:
+        """Sizes of the pieces of ``planner_state`` (module docstring): commanded (2n), forces
+        (n), mode (1), status, planned state (2n), measured summary, planned summary."""
+        k = max(int(num_obstacles), 1)
+        return (2 * n, n, 1, len(STATUS_FIELDS), 2 * n, 2 + 2 * k, 2 + 2 * k)
+
+    #: Names of the pieces of ``state_layout``, in order.
+    LAYOUT_NAMES = ("commanded_state", "virtual_forces", "mode", "status", "planned_state",
+                    "measured_summary", "planned_summary")
+
+    def split_state(self, x) -> dict:
+        """``planner_state`` (one vector or a (T, ...) log) split into LAYOUT_NAMES."""
+        x = np.asarray(x, float)
+        o = self._offsets
+        return {name: x[..., o[i]:o[i + 1]] for i, name in enumerate(self.LAYOUT_NAMES)}
 
     @staticmethod
-    def status_from_state(x) -> np.ndarray:
-        """The ``status`` vector (see the class docstring) of one ``planner_state`` (2n + n +
-        scalars) or of a (T, ...) log of them."""
-        s = np.asarray(x, float)[..., -len(_SCALARS):]
-        return np.stack([s[..., _S[k]] for k in ("replan_requests", "evasive_onsets", "faults",
-                                                  "goal_unreachable", "max_di",
-                                                  "fault_active")], axis=-1)
+    def split_summary(summary) -> dict:
+        """A summary block (or a (T, 2 + 2K) log of them) by piece: max_danger_index,
+        min_distance, obstacle_danger_index, obstacle_region."""
+        s = np.asarray(summary, float)
+        k = (s.shape[-1] - 2) // 2
+        return {"max_danger_index": s[..., 0:1], "min_distance": s[..., 1:2],
+                "obstacle_danger_index": s[..., 2:2 + k], "obstacle_region": s[..., 2 + k:]}
 
-    # ------------------------------------------------------------------------------ helpers
+    @staticmethod
+    def status_field(status, name: str):
+        """One named column of a status block (or a (T, S) log of them)."""
+        return np.asarray(status, float)[..., _STATUS[name]]
 
     @property
     def num_joints(self) -> int:
         return self._n
 
-    def _initialize(self, context, state):
-        x_m = self.measured_state_input.Eval(context)
-        x = np.zeros(3 * self._n + len(_SCALARS))
-        if np.isfinite(x_m).all():
-            x[: 2 * self._n] = self._clamp_state(x_m)
-        state.get_mutable_discrete_state(self._xs).SetFromVector(x)
+    @property
+    def evaluation(self) -> DangerEvaluation:
+        return self._evaluation
 
-    def _clamp_state(self, x):
+    def mode_state(self, context) -> ModeState:
+        return context.get_abstract_state(self._mode_index).get_value()
+
+    def active_plan(self, context) -> ActivePlan:
+        return context.get_abstract_state(self._plan_index).get_value()
+
+    # ----------------------------------------------------------------------------- helpers
+
+    def _clamp(self, x):
         n = self._n
-        q = np.clip(x[:n], self._q_lower, self._q_upper)
-        v = np.clip(x[n:2 * n], -self._v_limit, self._v_limit)
-        return np.concatenate([q, v])
+        return (np.clip(x[:n], self._q_lower, self._q_upper),
+                np.clip(x[n:2 * n], -self._v_limit, self._v_limit))
 
-    def _fault_reasons(self, t, x_m, x_p, plan_id, obstacles, reports) -> list[str]:
+    def _initialize(self, context, state):
+        """The commanded state starts at the measured one (the plan's first state if that is
+        not finite), clamped; the summaries report no critical point."""
+        x_m = self.measured_state_input.Eval(context)
+        plan = self.active_plan(context)
+        now = plan.state(context.get_time())
+        x = np.zeros(int(self._offsets[-1]))
+        x[:self._n], x[self._n:2 * self._n] = self._clamp(
+            x_m if np.isfinite(x_m).all() else now)
+        o = self._offsets
+        x[o[4]:o[5]] = now
+        x[o[5]:o[6]] = x[o[6]:o[7]] = self._summary(None)
+        state.get_mutable_discrete_state(self._x_index).SetFromVector(x)
+
+    def _checked(self, answer: PlanAnswer | None, t: float):
+        """(answer, ActivePlan or None): an OK answer's trajectory sampled for adoption; an OK
+        answer that cannot be executed (no trajectory, the wrong number of joints, NaN) is
+        treated as "no safe path"."""
+        if answer is None or answer.status != PlanStatus.OK:
+            return answer, None
+        problem = None
+        trajectory = answer.trajectory
+        if trajectory is None or trajectory.rows() != self._n or trajectory.cols() != 1:
+            problem = "the plan's trajectory is missing or has the wrong size"
+        else:
+            plan = ActivePlan.sample(trajectory, answer.request_id, t, self._dt)
+            if np.isfinite(plan.table).all():
+                return answer, plan
+            problem = "the plan's trajectory is not finite"
+        return dataclasses.replace(answer, status=PlanStatus.NO_SAFE_PATH, trajectory=None,
+                                   reason=problem), None
+
+    def _fault_reasons(self, t, x_m, obstacles, reports) -> tuple[str, ...]:
         reasons = []
         if not np.isfinite(x_m).all():
             reasons.append("measured state is not finite")
-        if not np.isfinite(x_p).all():
-            reasons.append("planned state is not finite")
-        if not np.isfinite(plan_id):
-            reasons.append("plan id is not finite")
         reasons += obstacles.problems()
         for r in reports:
-            reasons += list(r.problems)
+            if r is not None:
+                reasons += r.problems
         if t - obstacles.stamp > self._stale_timeout + 1e-9:
             reasons.append(f"perception is stale ({t - obstacles.stamp:.3f} s old)")
-        return reasons
+        return tuple(reasons)
 
-    def _evasive_step(self, t, q_c, v_c, obstacles):
-        """One tick of the safety trajectory from the commanded state."""
-        report, M = self._evaluation.evaluate(q_c, v_c, obstacles, t, with_mass_matrix=True)
+    def _evasive_step(self, q_c, v_c, report, M):
+        """One tick of the safety trajectory from the commanded state (eqs 7, 8, 10)."""
         force, _ = joint_virtual_forces(report.di, report.distance_gradient, v_c, self._forces)
         qdd = joint_accelerations(force, M, self._forces.max_acceleration)
-        q_next, v_next = integrate_commanded_state(q_c, v_c, qdd, self._dt, self._q_lower,
-                                                   self._q_upper, self._v_limit)
-        return q_next, v_next, force, report
+        q, v = integrate_commanded_state(q_c, v_c, qdd, self._dt, self._q_lower,
+                                         self._q_upper, self._v_limit)
+        return q, v, force
 
     def _stop_step(self, q_c, v_c):
         """Controlled stop: eq (10) damping on every joint."""
-        M = self._evaluation.mass_matrix(q_c)
-        qdd = joint_accelerations(-self._forces.damping * v_c, M, self._forces.max_acceleration)
-        q_next, v_next = integrate_commanded_state(q_c, v_c, qdd, self._dt, self._q_lower,
-                                                   self._q_upper, self._v_limit)
+        force = -self._forces.damping * v_c
+        qdd = joint_accelerations(force, self._evaluation.mass_matrix(q_c),
+                                  self._forces.max_acceleration)
+        q, v = integrate_commanded_state(q_c, v_c, qdd, self._dt, self._q_lower,
+                                         self._q_upper, self._v_limit)
         # Damping alone decays exponentially; finish the stop once it is negligible.
-        v_next = np.where(np.abs(v_next) < 1e-4, 0.0, v_next)
-        return q_next, v_next, -self._forces.damping * v_c
+        return q, np.where(np.abs(v) < 1e-4, 0.0, v), force
 
-    # ------------------------------------------------------------------------------- update
+    def _summary(self, report: DangerReport | None) -> np.ndarray:
+        if report is None or not len(report):
+            return np.r_[0.0, NO_DISTANCE_M, np.zeros(self._k), np.full(self._k, -1.0)]
+        di, region = WorstPerObstacle(report, self._k)
+        return np.r_[report.max_di, min(report.min_distance, NO_DISTANCE_M), di, region]
+
+    # ------------------------------------------------------------------------------ update
 
     def _update(self, context, state):
-        n = self._n
+        n, dt = self._n, self._dt
         t = context.get_time()
-        x = context.get_discrete_state(self._xs).value().copy()
-        s = x[3 * n:]
+        o = self._offsets
+        x = context.get_discrete_state(self._x_index).value().copy()
         q_c, v_c = x[:n], x[n:2 * n]
-        mode = Mode(int(s[_S["mode"]]))
-
+        modes: ModeState = context.get_abstract_state(self._mode_index).get_value()
+        plan: ActivePlan = context.get_abstract_state(self._plan_index).get_value()
         x_m = self.measured_state_input.Eval(context)
-        x_p = self.planned_state_input.Eval(context)
-        plan_id = float(self.plan_id_input.Eval(context)[0])
-        plan_complete = float(self.plan_complete_input.Eval(context)[0]) > 0.5
-        planned_report = self.planned_report_input.Eval(context)
-        measured_report = self.measured_report_input.Eval(context)
         obstacles = self.obstacles_input.Eval(context)
-        report = None  # the danger the planner acted on this tick
+        evaluate = self._evaluation.evaluate
+        finite_m = bool(np.isfinite(x_m).all())
+
+        measured = evaluate(x_m[:n], x_m[n:], obstacles, t) if finite_m else None
+        planned = commanded = M = None
+        if modes.mode == Mode.NOMINAL or not self._enabled:
+            nxt = plan.state(t + dt)
+            planned = evaluate(nxt[:n], nxt[n:], obstacles, t)
+        else:
+            commanded, M = evaluate(q_c, v_c, obstacles, t, with_mass_matrix=True)
+        reasons = self._fault_reasons(t, x_m, obstacles, (measured, planned, commanded))
+        di_m = measured.max_di if measured is not None else 0.0
         force = np.zeros(n)
 
-        if not self._enabled:
-            if np.isfinite(x_p).all():
-                q_c, v_c = x_p[:n], x_p[n:]
-            x[:2 * n] = self._clamp_state(np.concatenate([q_c, v_c]))
-            s[_S["max_di"]] = max(planned_report.max_di, measured_report.max_di)
-            self._store(state, t, x, force, report)
-            return
-
-        reasons = self._fault_reasons(t, x_m, x_p, plan_id, obstacles,
-                                      (planned_report, measured_report))
-        if reasons:
-            if mode != Mode.FAULT:
-                s[_S["faults"]] += 1
-                # The replan after this fault is free only if the fault interrupted a plan
-                # (or a pending request); a fault during an evasion keeps counting attempts.
-                s[_S["after_fault"]] = float(mode == Mode.NOMINAL or s[_S["awaiting_plan"]] > 0)
-                if mode == Mode.NOMINAL and np.isfinite(x_m).all():
-                    q_c, v_c = np.split(self._clamp_state(x_m), 2)
-            mode = Mode.FAULT
-            s[_S["fault_active"]] = 1.0
-            s[_S["hold_timer"]] = s[_S["stuck_timer"]] = 0.0
-            s[_S["awaiting_plan"]] = 0.0  # re-request after recovery, from where it stopped
-            q_c, v_c, force = self._stop_step(q_c, v_c)
+        if not self._enabled:  # --no-safety: the plan drives the arm, danger only logged
+            q_c, v_c = self._clamp(plan.state(t))
+            acted = planned
         else:
-            s[_S["fault_active"]] = 0.0
-            if mode == Mode.FAULT:
-                mode = Mode.HOLDING if s[_S["goal_unreachable"]] else Mode.EVASIVE
-            if mode == Mode.NOMINAL and max(planned_report.max_di,
-                                            measured_report.max_di) > self._threshold:
-                mode = Mode.EVASIVE
-                s[_S["evasive_onsets"]] += 1
-                s[_S["hold_timer"]] = s[_S["stuck_timer"]] = 0.0
-                q_c, v_c = np.split(self._clamp_state(x_m), 2)
-            if mode == Mode.NOMINAL:
-                if plan_complete:
-                    s[_S["attempts"]] = 0.0
-                q_c, v_c = np.split(self._clamp_state(x_p), 2)
-                report = planned_report
-            else:
-                q_c, v_c, force, report = self._evasive_step(t, q_c, v_c, obstacles)
-                mode = self._recovery(s, mode, report, measured_report, v_c, x_m[n:], plan_id)
-        s[_S["mode"]] = mode
-        s[_S["max_di"]] = 0.0 if report is None else report.max_di
-        x[:n], x[n:2 * n] = q_c, v_c
-        self._store(state, t, x, force, report)
+            answer = adopted = None
+            if modes.pending is not None:
+                answer = self.answer_input.Eval(context)
+                if answer.request_id == modes.pending.request_id:
+                    answer, adopted = self._checked(answer, t)
+            speed_c = float(np.abs(v_c).max()) if n else 0.0
+            at_rest = (finite_m and speed_c < self._rest_speed
+                       and float(np.abs(x_m[n:]).max()) < self._rest_speed)
+            tick = Tick(t, reasons,
+                        trigger_di=max(planned.max_di if planned else 0.0, di_m),
+                        acting_di=max(commanded.max_di if commanded else 0.0, di_m),
+                        at_rest=at_rest, answer=answer)
+            new_modes, action = mode_machine.step(modes, tick, self._modes)
+            acted = None
+            if action == Action.FOLLOW_PLAN:
+                q_c, v_c = self._clamp(plan.state(t))
+                acted = planned
+            elif action == Action.ADOPT_PLAN:
+                plan = adopted
+                q_c, v_c = self._clamp(plan.state(t))
+                acted = commanded
+            elif action in (Action.SEED_AND_STOP, Action.STOP):
+                if action == Action.SEED_AND_STOP and finite_m:
+                    q_c, v_c = self._clamp(x_m)
+                q_c, v_c, force = self._stop_step(q_c, v_c)
+            else:  # SEED_AND_EVADE, EVADE
+                if action == Action.SEED_AND_EVADE or commanded is None:
+                    if action == Action.SEED_AND_EVADE:
+                        q_c, v_c = self._clamp(x_m)
+                    commanded, M = evaluate(q_c, v_c, obstacles, t, with_mass_matrix=True)
+                acted = commanded
+                q_c, v_c, force = self._evasive_step(q_c, v_c, commanded, M)
+            if new_modes.pending is not None and new_modes.pending is not modes.pending:
+                p = new_modes.pending
+                state.get_mutable_abstract_state(self._request_index).set_value(
+                    ReplanRequest(p.request_id, p.time, q_c.copy(), p.deadline, obstacles))
+            modes = new_modes
+            state.get_mutable_abstract_state(self._mode_index).set_value(modes)
+            state.get_mutable_abstract_state(self._plan_index).set_value(plan)
 
-    def _request_replan(self, s, counts: bool):
-        s[_S["replan_requests"]] += 1
-        s[_S["awaiting_plan"]] = 1.0
-        if counts:
-            s[_S["attempts"]] += 1
-        s[_S["hold_timer"]] = s[_S["stuck_timer"]] = s[_S["after_fault"]] = 0.0
-        s[_S["clear_timer"]] = 0.0
-
-    def _recovery(self, s, mode, report, measured_report, v_c, v_m, plan_id) -> Mode:
-        """Hold-then-replan logic of EVASIVE and HOLDING (updates the scalars s in place)."""
-        if s[_S["awaiting_plan"]]:
-            if plan_id >= s[_S["replan_requests"]]:  # the planner answered
-                s[_S["awaiting_plan"]] = 0.0
-                s[_S["goal_unreachable"]] = 0.0
-                return Mode.NOMINAL
-            return mode
-        max_di = max(report.max_di, measured_report.max_di)
-        if max_di > self._threshold:
-            s[_S["after_fault"]] = 0.0  # danger again: this is an evasion, not a recovery
-        at_rest = (np.abs(v_c).max() < self._rest_speed
-                   and np.abs(v_m).max() < self._rest_speed)
-        calm = at_rest and max_di <= self._threshold
-        dt = self._dt
-        s[_S["hold_timer"]] = s[_S["hold_timer"]] + dt if calm else 0.0
-        s[_S["stuck_timer"]] = s[_S["stuck_timer"]] + dt if (at_rest and not calm) else 0.0
-        held = s[_S["hold_timer"]] >= self._hold_time - 1e-12
-        recovering = bool(s[_S["after_fault"]])
-        attempts_left = recovering or s[_S["attempts"]] < self._max_replans
-
-        if held and attempts_left:
-            self._request_replan(s, counts=not recovering)
-            return mode  # EVASIVE or HOLDING until the planner answers with the new plan
-        if mode == Mode.EVASIVE:
-            if s[_S["stuck_timer"]] >= self._blocked_time - 1e-12:
-                s[_S["goal_unreachable"]] = 1.0  # blocked: the safest place is not safe
-                s[_S["stuck_timer"]] = 0.0
-                return Mode.HOLDING
-            if held:  # calm, but the attempts are used up
-                s[_S["goal_unreachable"]] = 1.0
-                s[_S["hold_timer"]] = 0.0
-                return Mode.HOLDING
-            return mode
-        # HOLDING with the attempts used up: only a scene clear of obstacles (nothing within
-        # D_max) for the hold time, a new situation, resets them.
-        clear = calm and self._nothing_within_d_max(report, measured_report)
-        s[_S["clear_timer"]] = s[_S["clear_timer"]] + dt if clear else 0.0
-        if s[_S["clear_timer"]] >= self._hold_time - 1e-12:
-            s[_S["attempts"]] = 0.0
-            self._request_replan(s, counts=False)
-        return mode
-
-    def _nothing_within_d_max(self, *reports) -> bool:
-        return all(r.distance.size == 0 or r.distance.min() > self._d_max for r in reports)
-
-    def _store(self, state, t, x, force, report):
-        n = self._n
-        if report is None:
-            report = DangerReport.empty(n, t, self._evaluation.link_names)
-        x[2 * n:3 * n] = force
+        c = modes.counters
+        status = x[o[3]:o[4]]
+        status[:] = (c.replan_requests, c.evasive_onsets, c.faults, modes.goal_unreachable,
+                     acted.max_di if acted is not None else 0.0, modes.fault_active,
+                     c.replans_executed, c.replans_rejected, c.replans_timed_out,
+                     modes.pending is not None, plan.plan_id, plan.complete(t))
+        x[:n], x[n:2 * n], x[o[1]:o[2]] = q_c, v_c, force
+        x[o[2]] = modes.mode
+        x[o[4]:o[5]] = plan.state(t)
+        x[o[5]:o[6]] = self._summary(measured)
+        x[o[6]:o[7]] = self._summary(planned)
         if not np.isfinite(x).all():  # defensive, unreachable by design: never emit NaN
-            previous = state.get_discrete_state(self._xs).value()
-            q_prev = previous[:n] if np.isfinite(previous[:n]).all() else np.zeros(n)
-            x[:n] = np.where(np.isfinite(x[:n]), x[:n], q_prev)  # hold where it was
-            x[n:3 * n] = np.where(np.isfinite(x[n:3 * n]), x[n:3 * n], 0.0)
-            x[3 * n:] = np.nan_to_num(x[3 * n:])
-        state.get_mutable_discrete_state(self._xs).SetFromVector(x)
-        state.get_mutable_abstract_state(self._report_index).set_value(report)
+            previous = context.get_discrete_state(self._x_index).value()
+            x = np.where(np.isfinite(x), x, np.nan_to_num(previous))
+            x[n:3 * n] = np.nan_to_num(x[n:3 * n])
+        state.get_mutable_discrete_state(self._x_index).SetFromVector(x)
+        state.get_mutable_abstract_state(self._commanded_report_index).set_value(
+            acted if acted is not None else self._empty_report)
+        state.get_mutable_abstract_state(self._measured_report_index).set_value(
+            measured if measured is not None else self._empty_report)

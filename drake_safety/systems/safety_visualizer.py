@@ -53,7 +53,7 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from drake_safety.bodies.robot_spheres import RobotSpheres
 from drake_safety.core.spheres import SphereSet
 from drake_safety.danger_evaluation import DangerReport, SphereBodies
-from drake_safety.systems.safety_planner import Mode
+from drake_safety.planning.mode_machine import Mode
 
 #: Names of the three critical-point colours, indexed by :func:`di_colour_index`.
 DI_COLOUR_NAMES = ("green", "orange", "red")

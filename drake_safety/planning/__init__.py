@@ -1,0 +1,1 @@
+"""Danger-aware replanning: the request/answer messages, the path check and the planners."""

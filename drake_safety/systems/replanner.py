@@ -1,0 +1,145 @@
+"""Replanner: answers the safety planner's replan requests, off the 1 kHz tick.
+
+The protocol (planning/problem.py): the safety planner publishes a ``ReplanRequest`` (id, time,
+start configuration, deadline, the obstacles as last perceived); this system answers each new
+id once with a ``PlanAnswer`` (same id; OK with a trajectory, NO_SAFE_PATH with the reason, or
+TIMED_OUT). Before any request its answer is plan 0, the task plan.
+
+Timing in simulation: the system polls its input every ``poll_period`` (10 ms by default, not
+at the control rate). A new request is planned at once (the wall-clock planning time is measured
+and kept in ``records``), and its answer is published ``latency`` seconds of *simulated* time
+after the request (the first poll at or after it): the planning latency is a modelled constant,
+so a run is deterministic whatever the machine's speed. The arm holds at rest meanwhile (the
+safety planner keeps evading). A latency past the request's deadline gives TIMED_OUT (the safety
+planner also times out on its own at the deadline). The plan starts when the safety planner
+adopts it; the planner predicts the obstacles at ``request time + latency``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.trajectories import PiecewisePolynomial
+
+from drake_safety.core.spheres import SphereSet
+from drake_safety.planning.problem import (
+    JointLimits,
+    PlanAnswer,
+    PlanningProblem,
+    PlanStatus,
+    ReplanRequest,
+)
+
+
+def NoRequest(num_joints: int) -> ReplanRequest:
+    """The request value before any request (id 0: plan 0 needs none)."""
+    return ReplanRequest(0, 0.0, np.zeros(num_joints), 0.0, SphereSet.empty())
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PlanRecord:
+    """One planning call: the request and the answer given to it."""
+
+    request: ReplanRequest
+    answer: PlanAnswer
+
+
+@dataclasses.dataclass(frozen=True)
+class ReplannerState:
+    """answered_id: the last request planned; queued: (release time, answer) not yet
+    published; records: a PlanRecord per request answered, in order."""
+
+    answered_id: int = 0
+    queued: tuple = ()
+    records: tuple = ()
+
+    def __deepcopy__(self, memo):
+        return self
+
+
+class Replanner(LeafSystem):
+    """Input port: ``request`` (ReplanRequest). Output port: ``answer`` (PlanAnswer).
+
+    Args:
+        planner: an object with ``plan(PlanningProblem) -> PlanAnswer`` (planners.py).
+        goal: (n,) the task's goal configuration [rad].
+        limits: JointLimits of the plans (v_limit: their peak joint speed).
+        initial_trajectory: plan 0 (the answer before any request).
+        latency: modelled planning latency [s] (simulated time).
+        poll_period: how often the request input is read [s].
+        seed: base seed of the planners that sample (each request adds its id).
+    """
+
+    def __init__(self, planner, goal, limits: JointLimits,
+                 initial_trajectory: PiecewisePolynomial, *, latency: float = 0.2,
+                 poll_period: float = 0.01, seed: int = 0):
+        super().__init__()
+        goal = np.asarray(goal, float)
+        n = goal.shape[0]
+        if limits.q_lower.shape != (n,):
+            raise ValueError(f"Replanner limits must have {n} joints")
+        if not (np.isfinite(latency) and latency >= 0 and poll_period > 0):
+            raise ValueError("Replanner latency must be >= 0 and poll_period > 0")
+        self._planner = planner
+        self._goal = goal
+        self._limits = limits
+        self._latency = float(latency)
+        self._seed = int(seed)
+        self.request_input = self.DeclareAbstractInputPort(
+            "request", AbstractValue.Make(NoRequest(n)))
+        initial = PlanAnswer(0, PlanStatus.OK, initial_trajectory, planner="task")
+        self._answer_index = self.DeclareAbstractState(AbstractValue.Make(initial))
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(ReplannerState()))
+        self.DeclarePeriodicUnrestrictedUpdateEvent(poll_period, 0.0, self._poll)
+        self.answer_output = self.DeclareStateOutputPort("answer", self._answer_index)
+
+    @property
+    def latency(self) -> float:
+        return self._latency
+
+    @property
+    def planner(self):
+        return self._planner
+
+    def records(self, context) -> tuple[PlanRecord, ...]:
+        """Every request answered so far with its answer (and wall-clock planning time)."""
+        return context.get_abstract_state(self._state_index).get_value().records
+
+    def problem_for(self, request: ReplanRequest) -> PlanningProblem:
+        """The planning problem of ``request``: from its start to the goal, starting after the
+        modelled latency, seeded by the base seed and the request id."""
+        return PlanningProblem(np.asarray(request.q_start, float), self._goal,
+                               request.time + self._latency, request.obstacles,
+                               self._limits, seed=self._seed * 1_000_003 + request.request_id)
+
+    def answer_for(self, request: ReplanRequest) -> PlanAnswer:
+        """Plan ``request`` now (what ``_poll`` does with a new request)."""
+        answer = self._planner.plan(self.problem_for(request))
+        if request.time + self._latency > request.deadline + 1e-9:
+            answer = dataclasses.replace(
+                answer, status=PlanStatus.TIMED_OUT, trajectory=None,
+                reason=f"modelled latency {self._latency:g} s exceeds the deadline "
+                       f"({request.deadline - request.time:g} s after the request)")
+        return dataclasses.replace(answer, request_id=request.request_id)
+
+    def _poll(self, context, state):
+        t = context.get_time()
+        old: ReplannerState = context.get_abstract_state(self._state_index).get_value()
+        queued, records, answered = old.queued, old.records, old.answered_id
+        request: ReplanRequest = self.request_input.Eval(context)
+        if request.request_id > answered:
+            answer = self.answer_for(request)
+            queued += ((request.time + self._latency, answer),)
+            records += (PlanRecord(request, answer),)
+            answered = request.request_id
+        due = [a for release, a in queued if release <= t + 1e-9]
+        if not due and answered == old.answered_id:
+            return EventStatus.DidNothing()
+        if due:
+            state.get_mutable_abstract_state(self._answer_index).set_value(due[-1])
+        state.get_mutable_abstract_state(self._state_index).set_value(ReplannerState(
+            answered, tuple((r, a) for r, a in queued if r > t + 1e-9), records))
+        return EventStatus.Succeeded()

@@ -1,0 +1,734 @@
+"""Tests of the pure mode state machine (drake_safety/planning/mode_machine.py), no Drake systems.
+
+Each transition and action is tested on its own by calling ``step`` directly. Every expected
+value is written by hand from the module docstring (the specification), never computed by the
+code under test. The coarse timing ``P`` uses exact binary fractions (dt = 0.25 s) so that
+times compare exactly; ``P_MS`` is the real 1 kHz timing, used where floating-point
+accumulation over many ticks matters.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import math
+
+import pytest
+
+from drake_safety.planning.mode_machine import (
+    Action,
+    Counters,
+    Mode,
+    ModeParams,
+    ModeState,
+    Pending,
+    Tick,
+    step,
+)
+from drake_safety.planning.problem import PlanAnswer, PlanStatus
+
+THR = 1.0  # DI_t
+LOW, HIGH = 0.5, 2.0  # a DI below and above DI_t
+
+#: dt 0.25: hold 2 ticks, blocked 4 ticks, timeout 4 ticks, back-off 0.5 .. 4.
+P = ModeParams(threshold=THR, dt=0.25, hold_time=0.5, blocked_time=1.0, replan_timeout=1.0,
+               backoff_initial=0.5, backoff_cap=4.0)
+#: The 1 kHz timing of the brief.
+P_MS = ModeParams(threshold=THR, dt=1e-3, hold_time=0.5, blocked_time=2.0, replan_timeout=1.0,
+                  backoff_initial=0.5, backoff_cap=4.0)
+
+
+# --- tick and answer builders -------------------------------------------------------------
+
+def calm(t, answer=None) -> Tick:
+    """At rest with every DI below DI_t."""
+    return Tick(time=t, trigger_di=LOW, acting_di=LOW, at_rest=True, answer=answer)
+
+
+def moving(t, answer=None) -> Tick:
+    """Safe but not at rest."""
+    return Tick(time=t, trigger_di=LOW, acting_di=LOW, at_rest=False, answer=answer)
+
+
+def danger(t, answer=None, at_rest=False) -> Tick:
+    """DI above DI_t (for both the NOMINAL trigger and the evasive modes)."""
+    return Tick(time=t, trigger_di=HIGH, acting_di=HIGH, at_rest=at_rest, answer=answer)
+
+
+def faulty(t, answer=None) -> Tick:
+    return Tick(time=t, fault_reasons=("stale perception",), trigger_di=LOW, acting_di=LOW,
+                at_rest=True, answer=answer)
+
+
+def ok(request_id) -> PlanAnswer:
+    return PlanAnswer(request_id, PlanStatus.OK)
+
+
+def refused(request_id) -> PlanAnswer:
+    return PlanAnswer(request_id, PlanStatus.NO_SAFE_PATH, reason="blocked by the person")
+
+
+def late(request_id) -> PlanAnswer:
+    return PlanAnswer(request_id, PlanStatus.TIMED_OUT, reason="planner out of time")
+
+
+def waiting(request_id=3, time=2.0, deadline=3.0, **fields) -> ModeState:
+    """A machine with request ``request_id`` outstanding (made at ``time``)."""
+    fields.setdefault("mode", Mode.EVASIVE)
+    fields.setdefault("counters", Counters(replan_requests=request_id, evasive_onsets=1))
+    return ModeState(pending=Pending(request_id, time, deadline), last_request_id=request_id,
+                     **fields)
+
+
+class Sim:
+    """Ticks the machine at t = k * dt (k = 1, 2, ...), exactly as the LeafSystem would."""
+
+    def __init__(self, p: ModeParams, state: ModeState | None = None):
+        self.p = p
+        self.state = ModeState() if state is None else state
+        self.k = 0
+
+    @property
+    def t(self) -> float:
+        return self.k * self.p.dt
+
+    def tick(self, make=calm, **kwargs) -> Action:
+        self.k += 1
+        self.state, action = step(self.state, make(self.t, **kwargs), self.p)
+        return action
+
+
+# --- NOMINAL --------------------------------------------------------------------------------
+
+def test_nominal_follows_the_plan_below_the_threshold():
+    state = ModeState(plan_id=2, last_request_id=2, counters=Counters(replan_requests=2))
+    new, action = step(state, Tick(time=1.0, trigger_di=0.9), P)
+    assert action == Action.FOLLOW_PLAN
+    assert new == state
+
+
+def test_nominal_trigger_equal_to_threshold_does_not_trigger():
+    new, action = step(ModeState(), Tick(time=1.0, trigger_di=THR), P)
+    assert action == Action.FOLLOW_PLAN
+    assert new == ModeState()
+
+
+def test_nominal_looks_only_at_the_trigger_di_and_ignores_answers():
+    tick = Tick(time=1.0, trigger_di=LOW, acting_di=HIGH, at_rest=True, answer=ok(1))
+    new, action = step(ModeState(), tick, P)
+    assert action == Action.FOLLOW_PLAN
+    assert new == ModeState()
+
+
+def test_nominal_to_evasive_above_the_threshold():
+    state = ModeState(hold_timer=0.3, stuck_timer=0.7, plan_id=1, last_request_id=1,
+                      counters=Counters(replan_requests=1, evasive_onsets=1, replans_executed=1))
+    new, action = step(state, Tick(time=4.0, trigger_di=THR + 1e-6), P)
+    assert action == Action.SEED_AND_EVADE
+    assert new.mode == Mode.EVASIVE
+    assert new.hold_timer == 0.0
+    assert new.stuck_timer == 0.0
+    assert new.counters == Counters(replan_requests=1, evasive_onsets=2, replans_executed=1)
+    assert new.pending is None
+    assert new.plan_id == 1
+    assert new.goal_unreachable is False
+
+
+# --- EVASIVE: calm and the request ----------------------------------------------------------
+
+def test_evasive_calm_accumulates_the_hold_timer_by_dt():
+    p = dataclasses.replace(P, hold_time=1.0)  # 4 ticks: no request within 3
+    state = ModeState(mode=Mode.EVASIVE)
+    for t, expected in ((0.25, 0.25), (0.5, 0.5), (0.75, 0.75)):
+        state, action = step(state, calm(t), p)
+        assert action == Action.EVADE
+        assert state.hold_timer == expected
+        assert state.pending is None
+        assert state.mode == Mode.EVASIVE
+
+
+def test_evasive_acting_di_equal_to_threshold_is_calm():
+    new, action = step(ModeState(mode=Mode.EVASIVE),
+                       Tick(time=0.25, acting_di=THR, at_rest=True), P)
+    assert action == Action.EVADE
+    assert new.hold_timer == 0.25
+
+
+@pytest.mark.parametrize("dt, hold_time, n_ticks", [(0.25, 0.5, 2), (0.1, 0.7, 7),
+                                                    (1e-3, 0.5, 500)])
+def test_request_exactly_when_the_hold_timer_reaches_hold_time(dt, hold_time, n_ticks):
+    p = dataclasses.replace(P, dt=dt, hold_time=hold_time)
+    sim = Sim(p, ModeState(mode=Mode.EVASIVE))
+    for _ in range(n_ticks - 1):
+        assert sim.tick(calm) == Action.EVADE
+        assert sim.state.pending is None
+    assert sim.tick(calm) == Action.EVADE
+    assert sim.state.pending is not None
+    assert sim.state.pending.request_id == 1
+    assert sim.state.pending.time == pytest.approx(n_ticks * dt, abs=1e-12)
+    assert sim.state.pending.deadline == pytest.approx(n_ticks * dt + 1.0, abs=1e-12)
+    assert sim.state.counters.replan_requests == 1
+
+
+def test_request_carries_the_next_id_time_and_deadline():
+    counters = Counters(replan_requests=4, evasive_onsets=2, replans_executed=1,
+                        replans_rejected=3)
+    state = ModeState(mode=Mode.EVASIVE, hold_timer=0.25, last_request_id=4, plan_id=1,
+                      counters=counters)
+    new, action = step(state, calm(7.0), P)
+    assert action == Action.EVADE
+    assert new.pending == Pending(request_id=5, time=7.0, deadline=8.0)
+    assert new.last_request_id == 5
+    assert new.counters == Counters(replan_requests=5, evasive_onsets=2, replans_executed=1,
+                                    replans_rejected=3)
+    assert new.hold_timer == 0.0
+    assert new.mode == Mode.EVASIVE
+    assert new.plan_id == 1
+
+
+def test_not_calm_when_moving_resets_the_hold_timer():
+    state = ModeState(mode=Mode.EVASIVE, hold_timer=0.25)
+    new, action = step(state, moving(1.0), P)
+    assert action == Action.EVADE
+    assert new.hold_timer == 0.0
+    assert new.pending is None
+    # calm again: the full hold_time (2 ticks) is needed once more
+    new, _ = step(new, calm(1.25), P)
+    assert new.pending is None and new.hold_timer == 0.25
+    new, _ = step(new, calm(1.5), P)
+    assert new.pending == Pending(1, 1.5, 2.5)
+
+
+def test_not_calm_in_danger_at_rest_resets_the_hold_timer():
+    state = ModeState(mode=Mode.EVASIVE, hold_timer=0.25)
+    new, action = step(state, danger(1.0, at_rest=True), P)
+    assert action == Action.EVADE
+    assert new.hold_timer == 0.0
+    assert new.pending is None
+    assert new.mode == Mode.EVASIVE
+
+
+def test_no_request_before_retry_at():
+    state = ModeState(mode=Mode.HOLDING, goal_unreachable=True, hold_timer=1.0, retry_at=5.0,
+                      backoff=1.0, last_request_id=1)
+    new, action = step(state, calm(4.75), P)
+    assert action == Action.EVADE
+    assert new.pending is None
+    assert new.hold_timer == 1.25
+    new, action = step(new, calm(5.0), P)
+    assert action == Action.EVADE
+    assert new.pending == Pending(2, 5.0, 6.0)
+    assert new.mode == Mode.HOLDING
+
+
+# --- EVASIVE: waiting for the answer -------------------------------------------------------
+
+def test_waiting_without_an_answer_changes_nothing():
+    state = waiting(request_id=3, time=2.0, deadline=3.0)
+    for t in (2.25, 2.5, 2.75):
+        new, action = step(state, calm(t), P)
+        assert action == Action.EVADE
+        assert new == state
+
+
+@pytest.mark.parametrize("answer", [ok(2), refused(2), late(2), ok(4), ok(0)],
+                         ids=["ok-old", "refused-old", "timed-out-old", "ok-future", "ok-task"])
+def test_an_answer_with_another_id_is_ignored(answer):
+    state = waiting(request_id=3, time=2.0, deadline=3.0)
+    new, action = step(state, calm(2.5, answer=answer), P)
+    assert action == Action.EVADE
+    assert new == state
+
+
+@pytest.mark.parametrize("mode", [Mode.EVASIVE, Mode.HOLDING], ids=["evasive", "holding"])
+def test_ok_answer_adopts_the_plan(mode):
+    counters = Counters(replan_requests=7, evasive_onsets=2, replans_executed=1,
+                        replans_rejected=4, replans_timed_out=2)
+    state = waiting(request_id=7, time=10.0, deadline=11.0, mode=mode,
+                    goal_unreachable=(mode == Mode.HOLDING), backoff=4.0, retry_at=10.0,
+                    plan_id=2, counters=counters)
+    new, action = step(state, calm(10.5, answer=ok(7)), P)
+    assert action == Action.ADOPT_PLAN
+    assert new.mode == Mode.NOMINAL
+    assert new.plan_id == 7
+    assert new.pending is None
+    assert new.goal_unreachable is False
+    assert new.backoff == 0.0
+    assert new.retry_at == -math.inf
+    assert new.last_request_id == 7
+    assert new.counters == Counters(replan_requests=7, evasive_onsets=2, replans_executed=2,
+                                    replans_rejected=4, replans_timed_out=2)
+
+
+def test_ok_answer_is_taken_when_it_comes_even_if_the_arm_moves():
+    new, action = step(waiting(request_id=3), moving(2.5, answer=ok(3)), P)
+    assert action == Action.ADOPT_PLAN
+    assert new.mode == Mode.NOMINAL
+
+
+def test_no_safe_path_answer_holds_with_the_initial_backoff():
+    state = waiting(request_id=3, time=2.0, deadline=3.0, plan_id=1)
+    new, action = step(state, calm(2.5, answer=refused(3)), P)
+    assert action == Action.EVADE
+    assert new.mode == Mode.HOLDING
+    assert new.goal_unreachable is True
+    assert new.pending is None
+    assert new.retry_at == 3.0  # 2.5 + backoff_initial 0.5
+    assert new.backoff == 1.0  # the next one doubles
+    assert new.plan_id == 1
+    assert new.counters == Counters(replan_requests=3, evasive_onsets=1, replans_rejected=1)
+
+
+def test_timed_out_answer_holds_and_counts_a_time_out():
+    state = waiting(request_id=3, time=2.0, deadline=3.0)
+    new, action = step(state, calm(2.75, answer=late(3)), P)
+    assert action == Action.EVADE
+    assert new.mode == Mode.HOLDING
+    assert new.goal_unreachable is True
+    assert new.pending is None
+    assert new.retry_at == 3.25  # 2.75 + 0.5
+    assert new.backoff == 1.0
+    assert new.counters == Counters(replan_requests=3, evasive_onsets=1, replans_timed_out=1)
+
+
+def test_refusals_and_time_outs_share_one_backoff():
+    state = waiting(request_id=3, time=2.0, deadline=3.0, mode=Mode.HOLDING,
+                    goal_unreachable=True, backoff=2.0)
+    new, _ = step(state, calm(2.5, answer=late(3)), P)
+    assert new.retry_at == 4.5  # 2.5 + 2
+    assert new.backoff == 4.0
+
+
+def test_backoff_doubles_up_to_the_cap_over_a_sequence_of_refusals():
+    # hold_time (one tick) shorter than every back-off: each retry comes exactly at retry_at
+    p = dataclasses.replace(P, hold_time=0.25)
+    sim = Sim(p, ModeState(mode=Mode.EVASIVE))
+    sim.tick(calm)
+    assert sim.state.pending == Pending(1, 0.25, 1.25)
+    waits, next_backoffs, request_delays = [], [], []
+    for request_id in range(1, 8):
+        assert sim.state.pending.request_id == request_id
+        sim.tick(calm, answer=refused(request_id))
+        t_refused = sim.t
+        assert sim.state.mode == Mode.HOLDING and sim.state.pending is None
+        waits.append(sim.state.retry_at - t_refused)
+        next_backoffs.append(sim.state.backoff)
+        while sim.state.pending is None:
+            sim.tick(calm, answer=refused(request_id))
+        request_delays.append(sim.state.pending.time - t_refused)
+    assert waits == [0.5, 1.0, 2.0, 4.0, 4.0, 4.0, 4.0]
+    assert next_backoffs == [1.0, 2.0, 4.0, 4.0, 4.0, 4.0, 4.0]
+    assert request_delays == [0.5, 1.0, 2.0, 4.0, 4.0, 4.0, 4.0]
+    assert sim.state.counters.replans_rejected == 7
+    assert sim.state.counters.replan_requests == 8
+
+
+def test_an_executed_plan_resets_the_backoff():
+    p = dataclasses.replace(P, hold_time=0.25)
+    state = waiting(request_id=5, time=10.0, deadline=11.0, mode=Mode.HOLDING,
+                    goal_unreachable=True, backoff=4.0, retry_at=10.0)
+    state, action = step(state, calm(10.25, answer=ok(5)), p)
+    assert action == Action.ADOPT_PLAN
+    state, action = step(state, danger(10.5), p)
+    assert action == Action.SEED_AND_EVADE
+    state, _ = step(state, calm(10.75), p)
+    assert state.pending == Pending(6, 10.75, 11.75)
+    state, _ = step(state, calm(11.0, answer=refused(6)), p)
+    assert state.retry_at == 11.5  # backoff_initial again, not 4
+    assert state.backoff == 1.0
+
+
+def test_no_answer_times_out_only_after_the_deadline():
+    state = waiting(request_id=3, time=2.0, deadline=3.0)
+    at_deadline, action = step(state, calm(3.0), P)
+    assert action == Action.EVADE
+    assert at_deadline == state  # t == deadline: still waiting
+    late_state, action = step(at_deadline, calm(3.25), P)
+    assert action == Action.EVADE
+    assert late_state.mode == Mode.HOLDING
+    assert late_state.goal_unreachable is True
+    assert late_state.pending is None
+    assert late_state.retry_at == 3.75  # 3.25 + 0.5
+    assert late_state.backoff == 1.0
+    assert late_state.counters == Counters(replan_requests=3, evasive_onsets=1,
+                                           replans_timed_out=1)
+
+
+def test_no_answer_times_out_at_the_first_tick_past_the_deadline_at_1khz():
+    sim = Sim(P_MS, ModeState(mode=Mode.EVASIVE))
+    while sim.state.pending is None:
+        sim.tick(calm)
+    assert sim.k == 500  # request at t = 0.5, deadline 1.5
+    while sim.k < 1500:  # up to and including t == deadline
+        sim.tick(calm)
+        assert sim.state.pending is not None, sim.k
+        assert sim.state.mode == Mode.EVASIVE
+    sim.tick(calm)  # k = 1501, t = 1.501 > 1.5
+    assert sim.state.pending is None
+    assert sim.state.mode == Mode.HOLDING
+    assert sim.state.counters.replans_timed_out == 1
+    assert sim.state.retry_at == pytest.approx(2.001, abs=1e-9)
+
+
+def test_danger_while_waiting_cancels_the_request():
+    state = waiting(request_id=3, time=2.0, deadline=3.0)
+    new, action = step(state, danger(2.5), P)
+    assert action == Action.EVADE
+    assert new.pending is None
+    assert new.counters == state.counters
+    assert new.last_request_id == 3
+    assert new.mode == Mode.EVASIVE
+    assert new.goal_unreachable is False
+    assert new.retry_at == -math.inf  # a cancel is no refusal: no back-off
+
+
+def test_danger_in_the_tick_the_answer_arrives_cancels_the_request():
+    state = waiting(request_id=3, time=2.0, deadline=3.0)
+    new, action = step(state, danger(2.5, answer=ok(3)), P)
+    assert action == Action.EVADE
+    assert new.pending is None
+    assert new.mode == Mode.EVASIVE
+    assert new.counters == state.counters
+    assert new.plan_id == 0
+
+
+def test_a_later_calm_asks_again_with_a_new_id_after_a_cancel():
+    state = waiting(request_id=3, time=2.0, deadline=3.0)
+    state, _ = step(state, danger(2.25), P)
+    state, _ = step(state, calm(2.5, answer=ok(3)), P)  # the cancelled answer comes late
+    assert state.pending is None and state.mode == Mode.EVASIVE
+    state, _ = step(state, calm(2.75, answer=ok(3)), P)
+    assert state.pending == Pending(4, 2.75, 3.75)
+    state, action = step(state, calm(3.0, answer=ok(3)), P)  # still the old answer
+    assert action == Action.EVADE and state.pending == Pending(4, 2.75, 3.75)
+    state, action = step(state, calm(3.25, answer=ok(4)), P)
+    assert action == Action.ADOPT_PLAN
+    assert state.plan_id == 4
+
+
+# --- blocked (Fig. 6) and HOLDING ---------------------------------------------------------
+
+def test_evasive_at_rest_in_danger_for_blocked_time_holds():
+    state = ModeState(mode=Mode.EVASIVE, counters=Counters(evasive_onsets=1))
+    for t, stuck in ((0.25, 0.25), (0.5, 0.5), (0.75, 0.75)):
+        state, action = step(state, danger(t, at_rest=True), P)
+        assert action == Action.EVADE
+        assert state.mode == Mode.EVASIVE
+        assert state.stuck_timer == stuck
+    state, action = step(state, danger(1.0, at_rest=True), P)  # blocked_time 1.0 reached
+    assert action == Action.EVADE
+    assert state.mode == Mode.HOLDING
+    assert state.goal_unreachable is True
+    assert state.pending is None
+    assert state.retry_at == -math.inf  # no back-off: nothing was refused
+    assert state.counters == Counters(evasive_onsets=1)
+
+
+def test_blocked_needs_the_arm_at_rest():
+    state = ModeState(mode=Mode.EVASIVE, stuck_timer=0.75)
+    state, _ = step(state, danger(1.0), P)  # moving: the stuck timer restarts
+    assert state.stuck_timer == 0.0
+    for k in range(2, 12):
+        state, _ = step(state, danger(0.25 * k), P)
+        assert state.mode == Mode.EVASIVE
+
+
+def test_holding_does_not_reenter_the_blocked_case():
+    state = ModeState(mode=Mode.HOLDING, goal_unreachable=True, retry_at=3.0, backoff=2.0,
+                      last_request_id=2, counters=Counters(replan_requests=2, replans_rejected=2))
+    for k in range(1, 21):  # 5 s at rest in danger, 5 x blocked_time
+        state, action = step(state, danger(2.0 + 0.25 * k, at_rest=True), P)
+        assert action == Action.EVADE
+        assert state.mode == Mode.HOLDING
+    # never re-entered: the blocked clock was not restarted at 1 s, 2 s, ...
+    assert state.stuck_timer == 5.0
+    assert state.goal_unreachable is True
+    assert state.retry_at == 3.0
+    assert state.backoff == 2.0
+    assert state.pending is None
+    assert state.counters == Counters(replan_requests=2, replans_rejected=2)
+
+
+def test_holding_after_blocked_asks_once_calm():
+    state = ModeState(mode=Mode.HOLDING, goal_unreachable=True)
+    state, _ = step(state, calm(5.25), P)
+    assert state.pending is None
+    state, _ = step(state, calm(5.5), P)
+    assert state.pending == Pending(1, 5.5, 6.5)
+    assert state.mode == Mode.HOLDING
+
+
+def test_holding_retries_after_the_backoff_once_calm_and_resumes_on_ok():
+    p = dataclasses.replace(P, backoff_initial=1.0)
+    state = waiting(request_id=1, time=0.5, deadline=1.5)
+    state, _ = step(state, calm(1.0, answer=refused(1)), p)
+    assert state.mode == Mode.HOLDING and state.retry_at == 2.0
+    state, _ = step(state, calm(1.25, answer=refused(1)), p)
+    state, _ = step(state, calm(1.5, answer=refused(1)), p)  # hold reached, back-off runs
+    assert state.pending is None
+    state, _ = step(state, moving(1.75, answer=refused(1)), p)  # not calm: hold restarts
+    state, _ = step(state, calm(2.0, answer=refused(1)), p)  # back-off over, hold 0.25
+    assert state.pending is None
+    state, _ = step(state, calm(2.25, answer=refused(1)), p)
+    assert state.pending == Pending(2, 2.25, 3.25)
+    state, action = step(state, calm(2.5, answer=ok(2)), p)
+    assert action == Action.ADOPT_PLAN
+    assert state.mode == Mode.NOMINAL
+    assert state.goal_unreachable is False
+    assert state.plan_id == 2
+    assert state.counters == Counters(replan_requests=2, evasive_onsets=1, replans_executed=1,
+                                      replans_rejected=1)
+
+
+# --- FAULT ----------------------------------------------------------------------------------
+
+def test_fault_onset_from_nominal_seeds_and_stops():
+    new, action = step(ModeState(counters=Counters(evasive_onsets=1)), faulty(1.0), P)
+    assert action == Action.SEED_AND_STOP
+    assert new.mode == Mode.FAULT
+    assert new.fault_active is True
+    assert new.counters == Counters(evasive_onsets=1, faults=1)
+
+
+@pytest.mark.parametrize("mode", [Mode.EVASIVE, Mode.HOLDING], ids=["evasive", "holding"])
+def test_fault_onset_from_evasive_or_holding_stops(mode):
+    state = ModeState(mode=mode, goal_unreachable=(mode == Mode.HOLDING))
+    new, action = step(state, faulty(1.0), P)
+    assert action == Action.STOP
+    assert new.mode == Mode.FAULT
+    assert new.fault_active is True
+    assert new.goal_unreachable is (mode == Mode.HOLDING)
+    assert new.counters == Counters(faults=1)
+
+
+def test_faults_are_counted_once_per_onset():
+    sim = Sim(P)
+    actions = [sim.tick(faulty) for _ in range(5)]
+    assert actions == [Action.SEED_AND_STOP] + 4 * [Action.STOP]
+    assert sim.state.counters.faults == 1
+    assert sim.state.mode == Mode.FAULT
+    sim.tick(calm)
+    assert sim.state.mode == Mode.EVASIVE
+    assert [sim.tick(faulty) for _ in range(3)] == 3 * [Action.STOP]
+    assert sim.state.counters.faults == 2
+
+
+def test_fault_drops_the_pending_request():
+    state = waiting(request_id=3, time=2.0, deadline=3.0)
+    new, action = step(state, faulty(2.5), P)
+    assert action == Action.STOP
+    assert new.pending is None
+    assert new.last_request_id == 3
+    assert new.counters == Counters(replan_requests=3, evasive_onsets=1, faults=1)
+
+
+def test_recovery_goes_to_evasive():
+    state = ModeState(mode=Mode.FAULT, fault_active=True, counters=Counters(faults=1))
+    new, action = step(state, calm(2.0), P)
+    assert action == Action.EVADE
+    assert new.mode == Mode.EVASIVE
+    assert new.fault_active is False
+    assert new.counters == Counters(faults=1)
+
+
+def test_recovery_from_a_fault_begun_in_nominal_goes_to_evasive_not_nominal():
+    state, _ = step(ModeState(plan_id=1), faulty(1.0), P)
+    state, action = step(state, Tick(time=1.25), P)  # valid, nothing in danger
+    assert action == Action.EVADE
+    assert state.mode == Mode.EVASIVE
+    assert state.plan_id == 1
+
+
+def test_recovery_goes_back_to_holding_when_the_goal_was_unreachable():
+    state = ModeState(mode=Mode.FAULT, fault_active=True, goal_unreachable=True, retry_at=9.0,
+                      backoff=2.0, counters=Counters(faults=1, replans_rejected=1))
+    new, action = step(state, calm(5.0), P)
+    assert action == Action.EVADE
+    assert new.mode == Mode.HOLDING
+    assert new.goal_unreachable is True
+    assert new.fault_active is False
+    assert new.retry_at == 9.0
+    assert new.backoff == 2.0
+
+
+def test_a_fault_is_no_escape_from_the_backoff():
+    p = dataclasses.replace(P, backoff_initial=1.0)
+    state = waiting(request_id=1, time=0.5, deadline=1.5)
+    state, _ = step(state, calm(0.75, answer=refused(1)), p)
+    assert state.retry_at == 1.75
+    state, action = step(state, faulty(1.0), p)
+    assert action == Action.STOP and state.mode == Mode.FAULT
+    state, _ = step(state, calm(1.25), p)
+    assert state.mode == Mode.HOLDING
+    state, _ = step(state, calm(1.5), p)  # hold_time reached, but the back-off still runs
+    assert state.pending is None
+    state, _ = step(state, calm(1.75), p)
+    assert state.pending == Pending(2, 1.75, 2.75)
+    assert state.backoff == 2.0  # not reset by the fault either
+
+
+@pytest.mark.parametrize("answer", [ok(3), refused(3), late(3)],
+                         ids=["ok", "no-safe-path", "timed-out"])
+def test_a_fault_in_the_tick_an_answer_arrives_drops_it(answer):
+    state = waiting(request_id=3, time=2.0, deadline=3.0, plan_id=1)
+    new, action = step(state, faulty(2.5, answer=answer), P)
+    assert action == Action.STOP
+    assert new.mode == Mode.FAULT
+    assert new.pending is None
+    assert new.plan_id == 1
+    assert new.goal_unreachable is False
+    assert new.counters == Counters(replan_requests=3, evasive_onsets=1, faults=1)
+    # valid again with the same (now stale) answer: nothing is adopted or refused
+    new, action = step(new, calm(2.75, answer=answer), P)
+    assert action == Action.EVADE
+    assert new.mode == Mode.EVASIVE
+    assert new.pending is None
+    assert new.plan_id == 1
+    assert new.counters == Counters(replan_requests=3, evasive_onsets=1, faults=1)
+
+
+# --- long sequences: no livelock, resumes every time --------------------------------------
+
+def test_always_no_safe_path_keeps_holding_and_asks_only_as_the_backoff_allows():
+    sim = Sim(P_MS, ModeState(mode=Mode.EVASIVE, counters=Counters(evasive_onsets=1)))
+    latest = None  # the replanner answers every request one tick after it is made
+    request_times = []
+    while sim.k < 30_000:  # 30 s
+        if sim.state.pending is not None:  # made at an earlier tick: answered now
+            latest = refused(sim.state.pending.request_id)
+        had_pending = sim.state.pending is not None
+        assert sim.tick(calm, answer=latest) == Action.EVADE
+        if sim.state.pending is not None and not had_pending:
+            request_times.append(sim.t)
+        if sim.k < 501:
+            assert sim.state.mode == Mode.EVASIVE, sim.k
+        else:  # first refusal at t = 0.501
+            assert sim.state.mode == Mode.HOLDING, sim.k
+            assert sim.state.goal_unreachable is True
+    # request n + 1 at max(refusal + hold_time, refusal + back-off), refusal = request + 1 ms
+    assert request_times == pytest.approx([0.5, 1.001, 2.002, 4.003, 8.004, 12.005, 16.006,
+                                           20.007, 24.008, 28.009], abs=1e-9)
+    assert sim.state.counters == Counters(replan_requests=10, evasive_onsets=1,
+                                          replans_rejected=10)
+    assert sim.state.pending is None
+    assert sim.state.retry_at == pytest.approx(32.010, abs=1e-9)
+    # a safe path at last
+    while sim.state.pending is None:
+        sim.tick(calm, answer=latest)
+    assert sim.k == 32_010
+    assert sim.state.pending.request_id == 11
+    assert sim.tick(calm, answer=ok(11)) == Action.ADOPT_PLAN
+    assert sim.state.mode == Mode.NOMINAL
+    assert sim.state.goal_unreachable is False
+    assert sim.state.plan_id == 11
+    assert sim.state.counters == Counters(replan_requests=11, evasive_onsets=1,
+                                          replans_executed=1, replans_rejected=10)
+
+
+@pytest.mark.parametrize("with_refusals", [False, True], ids=["ok-first", "refused-first"])
+def test_resumes_however_often_the_person_comes_back(with_refusals):
+    sim = Sim(P_MS)
+    latest = None
+    cycles = 10
+    for cycle in range(1, cycles + 1):
+        # the person comes back: the plan is discarded
+        assert sim.tick(danger, answer=latest) == Action.SEED_AND_EVADE
+        assert sim.state.mode == Mode.EVASIVE
+        for _ in range(100):  # evading
+            assert sim.tick(danger, answer=latest) == Action.EVADE
+        # the person leaves: calm for hold_time (500 ticks), then a request
+        for _ in range(499):
+            sim.tick(calm, answer=latest)
+            assert sim.state.pending is None
+        sim.tick(calm, answer=latest)
+        assert sim.state.pending is not None
+        if with_refusals and cycle % 2:
+            latest = refused(sim.state.pending.request_id)
+            assert sim.tick(calm, answer=latest) == Action.EVADE
+            assert sim.state.mode == Mode.HOLDING
+            for _ in range(499):  # back-off 0.5 s = hold_time
+                sim.tick(calm, answer=latest)
+                assert sim.state.pending is None
+            sim.tick(calm, answer=latest)
+            assert sim.state.pending is not None
+        latest = ok(sim.state.pending.request_id)
+        assert sim.tick(calm, answer=latest) == Action.ADOPT_PLAN
+        for _ in range(50):  # following the new plan; the answer stays the latest one
+            assert sim.tick(moving, answer=latest) == Action.FOLLOW_PLAN
+        state = sim.state
+        assert state.mode == Mode.NOMINAL
+        assert state.goal_unreachable is False
+        assert state.backoff == 0.0 and state.retry_at == -math.inf
+        assert state.plan_id == state.last_request_id
+        assert state.counters.replans_executed == cycle
+        assert state.counters.evasive_onsets == cycle
+    refusals = cycles // 2 if with_refusals else 0
+    assert sim.state.counters == Counters(replan_requests=cycles + refusals,
+                                          evasive_onsets=cycles, replans_executed=cycles,
+                                          replans_rejected=refusals)
+
+
+# --- ModeParams validation ------------------------------------------------------------------
+
+@pytest.mark.parametrize("field", ["threshold", "dt", "hold_time", "blocked_time",
+                                   "replan_timeout", "backoff_initial", "backoff_cap"])
+@pytest.mark.parametrize("value", [math.nan, math.inf, -math.inf])
+def test_mode_params_must_be_finite(field, value):
+    with pytest.raises(ValueError, match="finite"):
+        ModeParams(**{"threshold": THR, field: value})
+
+
+def test_mode_params_backoff_initial_above_the_cap_is_rejected():
+    with pytest.raises(ValueError):
+        ModeParams(threshold=THR, backoff_initial=5.0, backoff_cap=4.0)
+
+
+@pytest.mark.parametrize("dt", [0.0, -1e-3])
+def test_mode_params_dt_must_be_positive(dt):
+    with pytest.raises(ValueError):
+        ModeParams(threshold=THR, dt=dt)
+
+
+def test_mode_params_valid_edges_are_accepted():
+    p = ModeParams(threshold=0.0, hold_time=0.0, backoff_initial=2.0, backoff_cap=2.0)
+    assert p.backoff_initial == p.backoff_cap == 2.0
+
+
+# --- Counters, ModeState --------------------------------------------------------------------
+
+def test_counters_add_returns_a_new_counters():
+    before = Counters(replan_requests=2, faults=1)
+    after = before.add(replan_requests=1, faults=2, replans_rejected=1)
+    assert after == Counters(replan_requests=3, faults=3, replans_rejected=1)
+    assert before == Counters(replan_requests=2, faults=1)
+    assert before.add() == before
+
+
+def test_counters_add_rejects_an_unknown_counter():
+    with pytest.raises((AttributeError, TypeError)):
+        Counters().add(replans=1)
+
+
+def test_mode_state_is_frozen():
+    state = ModeState()
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        state.mode = Mode.FAULT
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        state.counters.faults = 1
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        Pending(1, 0.0, 1.0).deadline = 2.0
+
+
+def test_mode_state_deepcopy_returns_itself():
+    state = waiting(request_id=3)
+    assert copy.deepcopy(state) is state
+    assert copy.deepcopy([state])[0] is state
+
+
+def test_step_leaves_its_input_state_unchanged():
+    state = waiting(request_id=3, time=2.0, deadline=3.0)
+    snapshot = dataclasses.replace(state)
+    new, _ = step(state, calm(2.5, answer=ok(3)), P)
+    assert new.mode == Mode.NOMINAL
+    assert state == snapshot
+    assert state.mode == Mode.EVASIVE and state.pending == Pending(3, 2.0, 3.0)
