@@ -28,6 +28,7 @@ import dataclasses
 import numpy as np
 from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
 
+from drake_safety.arm_kinematics import ArmKinematics, UnsupportedArmError
 from drake_safety.bodies.body_regions import region_weight_table
 from drake_safety.bodies.robot_spheres import RobotSpheres
 from drake_safety.core import kernels
@@ -115,18 +116,6 @@ class DangerReport:
                             np.zeros((0, num_velocities)), tuple(link_names), tuple(problems))
 
 
-def WorstPerObstacle(report: DangerReport, num_obstacles: int):
-    """(DI, body region) of the worst critical point per obstacle id 0..num_obstacles-1: DI 0
-    and region -1 for an obstacle with no critical point (or DI 0: no danger, no region)."""
-    di = np.zeros(num_obstacles)
-    region = np.full(num_obstacles, -1.0)
-    for row in np.flatnonzero((report.obstacle >= 0) & (report.obstacle < num_obstacles)):
-        k = report.obstacle[row]
-        if report.di[row] > di[k]:
-            di[k], region[k] = report.di[row], report.region[row]
-    return di, region
-
-
 def MovingMass(plant) -> float:
     """Total mass of the bodies that joints move (not welded to the world) [kg]: the default
     cap on the effective mass (a point backed by the fixed base cannot be moved anyway)."""
@@ -191,6 +180,10 @@ class DangerEvaluation:
         self.world = plant.world_frame()
         self.link_names = tuple(robot_spheres.body_names)
         self._context = plant.CreateDefaultContext()
+        try:  # the compiled kinematics (one call for all spheres, one for the Jacobians)
+            self.kinematics = ArmKinematics.FromPlant(plant, self.bodies)
+        except UnsupportedArmError:
+            self.kinematics = None  # Drake's per-body calls
         self._p_WS = np.zeros((robot_spheres.num_spheres, 3))
         self._X_WB = np.zeros((len(self.bodies), 3, 4))  # [R_WB | p_WB] per body
         self._region_weight = region_weight_table(region_weights)
@@ -212,11 +205,19 @@ class DangerEvaluation:
 
     def robot_sphere_centres(self, q) -> np.ndarray:
         """(N, 3) world centres p_WS of the robot spheres at configuration q."""
-        self.plant.SetPositions(self._context, q)
-        return self._world_centres().copy()
+        q = np.ascontiguousarray(q, float)
+        if self.kinematics is None:
+            self.plant.SetPositions(self._context, q)
+        return self._world_centres(q).copy()
 
-    def _world_centres(self) -> np.ndarray:
-        """p_WS = R_WB p_BS + p_WB for every sphere: one pose per body, one batched product."""
+    def _world_centres(self, q) -> np.ndarray:
+        """p_WS = R_WB p_BS + p_WB for every sphere at q: the compiled kinematics in one call,
+        or (arms they do not model) one Drake pose per body with the plant context already at
+        q, then one batched product."""
+        if self.kinematics is not None:
+            self.kinematics.update(q)
+            return self.kinematics.points_in_world(self.spheres.link_of_sphere,
+                                                   self.spheres.p_BS, self._p_WS)
         for k, body in enumerate(self.bodies):
             self._X_WB[k] = self.plant.EvalBodyPoseInWorld(self._context, body).GetAsMatrix34()
         X = self._X_WB[self.spheres.link_of_sphere]
@@ -244,10 +245,16 @@ class DangerEvaluation:
             report = DangerReport.empty(self.nv, time, self.link_names, problems)
             return (report, None) if with_mass_matrix else report
 
-        self.set_state(q, v)
-        cps = find_critical_points(self._world_centres(), self.spheres.radii,
+        q = np.ascontiguousarray(q)
+        if self.kinematics is None:
+            self.set_state(q, v)
+        cps = find_critical_points(self._world_centres(q), self.spheres.radii,
                                    self.spheres.link_of_sphere, obstacles)
-        M = self.plant.CalcMassMatrix(self._context) if (with_mass_matrix or len(cps)) else None
+        M = None
+        if with_mass_matrix or len(cps):
+            if self.kinematics is not None:
+                self.plant.SetPositions(self._context, q)
+            M = self.plant.CalcMassMatrix(self._context)
         if len(cps) == 0:
             report = DangerReport.empty(self.nv, time, self.link_names)
             return (report, M) if with_mass_matrix else report
@@ -258,15 +265,19 @@ class DangerEvaluation:
         # same with J_C, which needs no per-tick change of frame.
         m = len(cps)
         J = np.empty((m, 3, self.nv))
-        p_BC = self.spheres.p_BS[cps.robot_sphere]
-        link = cps.link  # sorted: each link's rows are one slice, one Jacobian call each
-        ends = np.append(np.flatnonzero(link[1:] != link[:-1]) + 1, m).tolist()
-        start = 0
-        for end in ends:
-            J[start:end] = self.plant.CalcJacobianTranslationalVelocity(
-                self._context, JacobianWrtVariable.kV, self.frames[link[start]],
-                p_BC[start:end].T, self.world, self.world).reshape(end - start, 3, self.nv)
-            start = end
+        link = cps.link
+        if self.kinematics is not None:
+            self.kinematics.jacobians(link, self._p_WS[cps.robot_sphere], J)
+        else:
+            p_BC = self.spheres.p_BS[cps.robot_sphere]
+            # sorted: each link's rows are one slice, one Jacobian call each
+            ends = np.append(np.flatnonzero(link[1:] != link[:-1]) + 1, m).tolist()
+            start = 0
+            for end in ends:
+                J[start:end] = self.plant.CalcJacobianTranslationalVelocity(
+                    self._context, JacobianWrtVariable.kV, self.frames[link[start]],
+                    p_BC[start:end].T, self.world, self.world).reshape(end - start, 3, self.nv)
+                start = end
         m_u = effective_masses(J, M, cps.u, self.cap)
         region = obstacles.regions[cps.obstacle_sphere]
         weight = self._region_weight[region] if self._weighted else self._ones(m)

@@ -419,3 +419,18 @@ def test_danger_terms_clip_the_approach_velocity():
     fast = kernels.danger_terms(J, np.array([1e9]), *args)
     at_clip = kernels.danger_terms(J, np.array([10.0]), *args)
     assert fast[0, 2] == at_clip[0, 2] == pytest.approx(p.k_v * (10.0 - p.v_min) ** 2)
+
+
+def test_danger_summary_by_hand():
+    """max DI, min distance (capped at 1e3 m), and per obstacle id 0..K-1 the worst DI and the
+    body region of that point; ids outside 0..K-1 count in the max only; DI 0 gives no
+    region."""
+    di = np.array([0.2, 0.7, 0.0, 0.5, 0.9])
+    obstacle = np.array([1, 1, 0, 1, 3], np.int64)
+    region = np.array([4, 6, 2, 8, 1], np.int64)
+    out = np.full(2 + 2 * 2, np.nan)
+    kernels.danger_summary(di, obstacle, region, 0.35, out)
+    np.testing.assert_array_equal(out, [0.9, 0.35, 0.0, 0.7, -1.0, 6.0])
+    kernels.danger_summary(np.zeros(0), np.zeros(0, np.int64), np.zeros(0, np.int64), np.inf,
+                           out)
+    np.testing.assert_array_equal(out, [0.0, 1e3, 0.0, 0.0, -1.0, -1.0])

@@ -6,6 +6,8 @@
   operations in the same order as the reference, so the results are bit-identical.
 * ``effective_masses``: 1 / (u^T J M^-1 J^T u) for all points with one Cholesky factorisation
   of M per call (``inertia.effective_masses`` calls it).
+* ``danger_summary``: the per-tick summary the safety planner logs (max DI, min distance, the
+  worst DI and its body region per obstacle).
 * ``danger_terms``: at every critical point, the approach velocity (eq 3's v), dd/dq, and the
   factors and danger index of eqs (1)-(6) (``danger_evaluation.DangerEvaluation.evaluate``
   calls it; ``danger.distance_factor`` & co. are the vectorised NumPy reference).
@@ -450,6 +452,29 @@ def danger_terms(J, v, v_obstacle, u, distance, m_u, weight, d_floor, d_max, k_d
     return out
 
 
+@_compiled((_F1, _I1, _I1, types.float64, types.Array(types.float64, 1, "C")), nogil=True,
+           error_model="numpy")
+def danger_summary(di, obstacle, region, min_distance, out):
+    """One tick's danger summary written into ``out`` (2 + 2K): [max DI, min distance (capped
+    at 1e3 m), DI per obstacle id 0..K-1 (the worst critical point on it; 0 unseen), the
+    body region of that point (-1 while its DI is 0)]. Rows with an obstacle id outside
+    0..K-1 count in the max only."""
+    k = (out.shape[0] - 2) // 2
+    out[0] = 0.0
+    out[1] = min(min_distance, 1e3)
+    for i in range(k):
+        out[2 + i] = 0.0
+        out[2 + k + i] = -1.0
+    for m in range(di.shape[0]):
+        d = di[m]
+        if d > out[0]:
+            out[0] = d
+        o = obstacle[m]
+        if 0 <= o < k and d > out[2 + o]:
+            out[2 + o] = d
+            out[2 + k + o] = region[m]
+
+
 def warm_up() -> None:
     """Compile (or load from the cache) and run every kernel once on tiny inputs.
 
@@ -467,3 +492,4 @@ def warm_up() -> None:
     one = np.ones(1)
     danger_terms(J, np.ones(2), np.zeros((1, 3)), np.array([[1.0, 0.0, 0.0]]), 0.5 * one,
                  one, one, 1e-3, 0.8, 1.0, -0.2, 1.0, 1e6, 1.0)
+    danger_summary(one, ids[:1], ids[:1], 0.5, np.zeros(4))

@@ -13,8 +13,9 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
+from drake_safety.core import kernels
 from drake_safety.core.spheres import SphereSet
-from drake_safety.danger_evaluation import DangerEvaluation, DangerReport, WorstPerObstacle
+from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
 
 
 class DangerEvaluator(LeafSystem):
@@ -99,7 +100,10 @@ class DangerEvaluator(LeafSystem):
 
     def _worst_per_obstacle(self, report: DangerReport):
         """(DI, region) of the worst critical point per obstacle id 0..k-1."""
-        return WorstPerObstacle(report, self._k)
+        out = np.empty(2 + 2 * self._k)
+        kernels.danger_summary(np.ascontiguousarray(report.di), report.obstacle,
+                               report.region, 1e3, out)
+        return out[2:2 + self._k], out[2 + self._k:]
 
     def _calc_summary(self, context, output: BasicVector):
         report = self.report_output.Eval(context)

@@ -43,6 +43,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem
 
+from drake_safety.core import kernels
 from drake_safety.core.spheres import SphereSet
 from drake_safety.core.virtual_force import (
     VirtualForceParams,
@@ -50,7 +51,7 @@ from drake_safety.core.virtual_force import (
     joint_accelerations,
     joint_virtual_forces,
 )
-from drake_safety.danger_evaluation import DangerEvaluation, DangerReport, WorstPerObstacle
+from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
 from drake_safety.planning import mode_machine
 from drake_safety.planning.mode_machine import Action, Mode, ModeParams, ModeState, Tick
 from drake_safety.planning.problem import PlanAnswer, PlanStatus, ReplanRequest
@@ -66,6 +67,24 @@ STATUS_FIELDS = (
 _STATUS = {name: k for k, name in enumerate(STATUS_FIELDS)}
 #: min distance reported with no critical point [m].
 NO_DISTANCE_M = 1e3
+_NO_DI = np.zeros(0)
+_NO_ID = np.zeros(0, np.int64)
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class PlannerMemory:
+    """The planner's abstract state: the mode machine's state, the plan being executed, the
+    last replan request, and this tick's reports (at the state acted on, at the measured
+    state)."""
+
+    modes: ModeState
+    plan: ActivePlan
+    request: ReplanRequest
+    commanded_report: DangerReport
+    measured_report: DangerReport
+
+    def __deepcopy__(self, memo):
+        return self  # immutable: a tick makes a new one
 
 
 class SafetyPlanner(LeafSystem):
@@ -125,23 +144,29 @@ class SafetyPlanner(LeafSystem):
             "answer", AbstractValue.Make(PlanAnswer(0, PlanStatus.OK)))
 
         self._x_index = self.DeclareDiscreteState(int(self._offsets[-1]))
-        self._mode_index = self.DeclareAbstractState(AbstractValue.Make(ModeState()))
-        self._plan_index = self.DeclareAbstractState(AbstractValue.Make(initial_plan))
-        self._request_index = self.DeclareAbstractState(AbstractValue.Make(NoRequest(n)))
-        self._commanded_report_index = self.DeclareAbstractState(
-            AbstractValue.Make(self._empty_report))
-        self._measured_report_index = self.DeclareAbstractState(
-            AbstractValue.Make(self._empty_report))
+        # One abstract state (Drake copies each abstract value on every update: one copy per
+        # tick); its pieces are output ports computed only when read (the replanner at its
+        # poll rate, the visualizer at 30 Hz).
+        self._memory_index = self.DeclareAbstractState(AbstractValue.Make(PlannerMemory(
+            ModeState(), initial_plan, NoRequest(n), self._empty_report, self._empty_report)))
         self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
         self.DeclarePeriodicUnrestrictedUpdateEvent(self._dt, 0.0, self._update)
 
         self.planner_state_output = self.DeclareStateOutputPort("planner_state", self._x_index)
-        self.request_output = self.DeclareStateOutputPort("request", self._request_index)
-        self.commanded_report_output = self.DeclareStateOutputPort(
-            "commanded_report", self._commanded_report_index)
-        self.measured_report_output = self.DeclareStateOutputPort(
-            "measured_report", self._measured_report_index)
-        self.mode_state_output = self.DeclareStateOutputPort("mode_state", self._mode_index)
+
+        def piece(name, field, model):
+            def calc(context, output):
+                output.set_value(getattr(self.memory(context), field))
+            return self.DeclareAbstractOutputPort(
+                name, lambda: AbstractValue.Make(model), calc,
+                prerequisites_of_calc={self.abstract_state_ticket(self._memory_index)})
+
+        self.request_output = piece("request", "request", NoRequest(n))
+        self.commanded_report_output = piece("commanded_report", "commanded_report",
+                                             self._empty_report)
+        self.measured_report_output = piece("measured_report", "measured_report",
+                                            self._empty_report)
+        self.mode_state_output = piece("mode_state", "modes", ModeState())
 
     # ------------------------------------------------------------------------------ layout
 
@@ -184,11 +209,14 @@ class SafetyPlanner(LeafSystem):
     def evaluation(self) -> DangerEvaluation:
         return self._evaluation
 
+    def memory(self, context) -> PlannerMemory:
+        return context.get_abstract_state(self._memory_index).get_value()
+
     def mode_state(self, context) -> ModeState:
-        return context.get_abstract_state(self._mode_index).get_value()
+        return self.memory(context).modes
 
     def active_plan(self, context) -> ActivePlan:
-        return context.get_abstract_state(self._plan_index).get_value()
+        return self.memory(context).plan
 
     # ----------------------------------------------------------------------------- helpers
 
@@ -208,7 +236,8 @@ class SafetyPlanner(LeafSystem):
             x_m if np.isfinite(x_m).all() else now)
         o = self._offsets
         x[o[4]:o[5]] = now
-        x[o[5]:o[6]] = x[o[6]:o[7]] = self._summary(None)
+        self._summary(None, x[o[5]:o[6]])
+        self._summary(None, x[o[6]:o[7]])
         state.get_mutable_discrete_state(self._x_index).SetFromVector(x)
 
     def _checked(self, answer: PlanAnswer | None, t: float):
@@ -259,11 +288,14 @@ class SafetyPlanner(LeafSystem):
         # Damping alone decays exponentially; finish the stop once it is negligible.
         return q, np.where(np.abs(v) < 1e-4, 0.0, v), force
 
-    def _summary(self, report: DangerReport | None) -> np.ndarray:
+    @staticmethod
+    def _summary(report: DangerReport | None, out: np.ndarray) -> None:
+        """The summary block of ``report`` (none: no critical point) written into ``out``."""
         if report is None or not len(report):
-            return np.r_[0.0, NO_DISTANCE_M, np.zeros(self._k), np.full(self._k, -1.0)]
-        di, region = WorstPerObstacle(report, self._k)
-        return np.r_[report.max_di, min(report.min_distance, NO_DISTANCE_M), di, region]
+            kernels.danger_summary(_NO_DI, _NO_ID, _NO_ID, NO_DISTANCE_M, out)
+        else:
+            kernels.danger_summary(np.ascontiguousarray(report.di), report.obstacle,
+                                   report.region, float(report.distance.min()), out)
 
     # ------------------------------------------------------------------------------ update
 
@@ -273,8 +305,8 @@ class SafetyPlanner(LeafSystem):
         o = self._offsets
         x = context.get_discrete_state(self._x_index).value().copy()
         q_c, v_c = x[:n], x[n:2 * n]
-        modes: ModeState = context.get_abstract_state(self._mode_index).get_value()
-        plan: ActivePlan = context.get_abstract_state(self._plan_index).get_value()
+        memory: PlannerMemory = context.get_abstract_state(self._memory_index).get_value()
+        modes, plan, request = memory.modes, memory.plan, memory.request
         x_m = self.measured_state_input.Eval(context)
         obstacles = self.obstacles_input.Eval(context)
         evaluate = self._evaluation.evaluate
@@ -329,11 +361,8 @@ class SafetyPlanner(LeafSystem):
                 q_c, v_c, force = self._evasive_step(q_c, v_c, commanded, M)
             if new_modes.pending is not None and new_modes.pending is not modes.pending:
                 p = new_modes.pending
-                state.get_mutable_abstract_state(self._request_index).set_value(
-                    ReplanRequest(p.request_id, p.time, q_c.copy(), p.deadline, obstacles))
+                request = ReplanRequest(p.request_id, p.time, q_c.copy(), p.deadline, obstacles)
             modes = new_modes
-            state.get_mutable_abstract_state(self._mode_index).set_value(modes)
-            state.get_mutable_abstract_state(self._plan_index).set_value(plan)
 
         c = modes.counters
         status = x[o[3]:o[4]]
@@ -344,14 +373,13 @@ class SafetyPlanner(LeafSystem):
         x[:n], x[n:2 * n], x[o[1]:o[2]] = q_c, v_c, force
         x[o[2]] = modes.mode
         x[o[4]:o[5]] = plan.state(t)
-        x[o[5]:o[6]] = self._summary(measured)
-        x[o[6]:o[7]] = self._summary(planned)
+        self._summary(measured, x[o[5]:o[6]])
+        self._summary(planned, x[o[6]:o[7]])
         if not np.isfinite(x).all():  # defensive, unreachable by design: never emit NaN
             previous = context.get_discrete_state(self._x_index).value()
             x = np.where(np.isfinite(x), x, np.nan_to_num(previous))
             x[n:3 * n] = np.nan_to_num(x[n:3 * n])
         state.get_mutable_discrete_state(self._x_index).SetFromVector(x)
-        state.get_mutable_abstract_state(self._commanded_report_index).set_value(
-            acted if acted is not None else self._empty_report)
-        state.get_mutable_abstract_state(self._measured_report_index).set_value(
-            measured if measured is not None else self._empty_report)
+        state.get_mutable_abstract_state(self._memory_index).set_value(PlannerMemory(
+            modes, plan, request, acted if acted is not None else self._empty_report,
+            measured if measured is not None else self._empty_report))
