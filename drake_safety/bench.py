@@ -87,9 +87,8 @@ class _Settings:
         self.distance_configs = 100 if quick else 1000
         self.startup_runs = 2
         self.micro_repeats = 3 if quick else 7
-        self.replan_scenarios = REPLAN_SCENARIOS[:1] + REPLAN_SCENARIOS[2:3] if quick \
-            else REPLAN_SCENARIOS
-        self.replan_seeds = 2 if quick else 5
+        self.replan_scenarios = REPLAN_SCENARIOS[:1] if quick else REPLAN_SCENARIOS
+        self.replan_seeds = 1 if quick else 5
 
 
 # ------------------------------------------------------------------------------ helpers
@@ -934,11 +933,11 @@ def _bench_replanning(settings: _Settings) -> dict:
     from pydrake.systems.analysis import Simulator
 
     from drake_safety.diagram import MakeSafetyDiagram
-    from drake_safety.planning.planners import PLANNERS
     from drake_safety.planning.problem import PlanStatus
+    from drake_safety.planning.registry import PLANNERS
     from drake_safety.scenario import LoadScenario
 
-    out = {"seeds": settings.replan_seeds, "by_scenario": {}}
+    out = {"seeds": settings.replan_seeds, "by_scenario": {}}  # per planner: see below
     for name in settings.replan_scenarios:
         scenario = LoadScenario(name)
         diagram = MakeSafetyDiagram(scenario)
@@ -950,9 +949,12 @@ def _bench_replanning(settings: _Settings) -> dict:
         results = {}  # planner -> [(request index, ok, seconds)]
         for planner_name, planner_class in PLANNERS.items():
             planner = planner_class(danger)
+            # direct is deterministic; trajopt's seed only reaches its RRT guess
+            seeds = {"direct": 1, "trajopt": min(2, settings.replan_seeds)}.get(
+                planner_name, settings.replan_seeds)
             for k, record in enumerate(records):
                 problem = replanner.problem_for(record.request)
-                for seed in range(settings.replan_seeds):
+                for seed in range(seeds):
                     started = time.perf_counter()
                     answer = planner.plan(dataclasses.replace(problem, seed=seed))
                     results.setdefault(planner_name, []).append(

@@ -49,9 +49,10 @@ from drake_safety.core import kernels
 from drake_safety.core.virtual_force import VirtualForceParams
 from drake_safety.danger_evaluation import DangerEvaluation
 from drake_safety.planning.mode_machine import ModeParams
-from drake_safety.planning.planners import PLANNERS, RrtConnectPlanner
+from drake_safety.planning.planners import RrtConnectPlanner
 from drake_safety.planning.problem import JointLimits as PlanningJointLimits
 from drake_safety.planning.problem import PathDanger
+from drake_safety.planning.registry import PLANNERS
 from drake_safety.planning.task_plan import ActivePlan, TaskTrajectory
 from drake_safety.scenario import Scenario, ScenarioError, ScenarioSource, ValidateScenario
 from drake_safety.systems.human_bodies import HumanBodies

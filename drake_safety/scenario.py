@@ -21,7 +21,7 @@ from pydrake.multibody.parsing import ModelDirective
 from drake_safety.bodies.body_regions import region_weight_table
 from drake_safety.bodies.person import PersonConfig, validate_person
 from drake_safety.core.danger import DangerParams
-from drake_safety.planning.planners import PLANNERS
+from drake_safety.planning.registry import PLANNERS
 
 
 class _Loader(yaml.SafeLoader):
@@ -212,7 +212,8 @@ class ReplannerConfig:
     as last perceived moved on at their velocity), "no safe path" or "timed out".
     """
 
-    #: ``rrt_connect`` (tries the direct line first) or ``direct`` (the straight line only).
+    #: ``rrt_connect`` (tries the direct line first), ``direct`` (the straight line only) or
+    #: ``trajopt`` (Drake's KinematicTrajectoryOptimization; slower, docs/planning.md).
     planner: str = "rrt_connect"
     #: Modelled planning latency, in simulated time: the answer comes this long after the
     #: request (the arm holds meanwhile) [s].

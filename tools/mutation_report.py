@@ -13,16 +13,17 @@ mutants/mutmut-run-<module>.log), then reads
     module | mutants | killed | survived | other | score
 
 with score = killed / mutants (a timeout counts as killed; "other" is mutmut's "no tests",
-"suspicious", "segfault", "skipped" and "not checked"). It checks that the tests mutmut
-ran for a module all come from that module's test file.
+"suspicious", "segfault", "skipped" and "not checked"). It says when the tests mutmut ran
+for a module include some from other selected test files (the safety planner's tests call the
+mode machine, for example): those kills count in the module's score.
 
     python tools/mutation_report.py                 # every module, from a fresh mutants/
     python tools/mutation_report.py --module danger # one module
     python tools/mutation_report.py --survivors     # also list the surviving mutants
     mutmut show NAME                                # the diff of one mutant
 
-Exit status: non-zero if mutmut fails, a module's tests are not its own file, or a score is
-below ``--fail-under`` (percent, default 0).
+Exit status: non-zero if mutmut fails or a score is below ``--fail-under`` (percent,
+default 0).
 """
 
 from __future__ import annotations
@@ -130,7 +131,7 @@ def main(argv=None) -> int:
             return run.returncode
 
     results = _results(mutmut)
-    rows, survivors, problems = [], [], []
+    rows, survivors, problems, notes = [], [], [], []
     for name in chosen:
         dotted, test_file = modules[name]
         statuses = collections.Counter(status for mutant, status in results.items()
@@ -143,9 +144,9 @@ def main(argv=None) -> int:
         survivors += sorted(m for m, s in results.items()
                             if m.startswith(dotted + ".") and s not in KILLED)
         foreign = _foreign_tests(dotted, test_file)
-        if foreign:
-            problems.append(f"{dotted}: mutmut also ran tests outside {test_file}: "
-                            f"{sorted(foreign)[:5]}")
+        if foreign:  # e.g. the safety planner's tests exercise the mode machine too
+            notes.append(f"{dotted}: its score also counts {len(foreign)} tests outside "
+                         f"{test_file}, e.g. {sorted(foreign)[:2]}")
         if score < args.fail_under:
             problems.append(f"{dotted}: score {score:.1f} % < {args.fail_under} %")
 
@@ -162,6 +163,8 @@ def main(argv=None) -> int:
         print("\nnot killed (see `mutmut show NAME`):")
         for mutant in survivors:
             print(f"  {mutant}: {results[mutant]}")
+    for note in notes:
+        print(f"note: {note}")
     for problem in problems:
         print(problem, file=sys.stderr)
     return 1 if problems else 0

@@ -198,6 +198,3 @@ class RrtConnectPlanner:
                 path = path[:i + 1] + path[j:]
         return path
 
-
-#: The planners a scenario can name (``replanner.planner``).
-PLANNERS = {DirectPlanner.name: DirectPlanner, RrtConnectPlanner.name: RrtConnectPlanner}

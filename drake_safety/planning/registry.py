@@ -1,0 +1,18 @@
+"""The planners a scenario can name (``replanner.planner``), by name.
+
+``direct`` and ``rrt_connect`` are in planners.py, ``trajopt`` in trajopt.py (registered with
+the RRT-Connect path as its first initial guess, the faster order: docs/planning.md).
+"""
+
+from __future__ import annotations
+
+import functools
+
+from drake_safety.planning.planners import DirectPlanner, RrtConnectPlanner
+from drake_safety.planning.trajopt import TrajOptPlanner
+
+PLANNERS = {
+    DirectPlanner.name: DirectPlanner,
+    RrtConnectPlanner.name: RrtConnectPlanner,
+    TrajOptPlanner.name: functools.partial(TrajOptPlanner, guesses=("rrt", "line")),
+}
