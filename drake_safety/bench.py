@@ -57,6 +57,9 @@ from drake_safety.core.spheres import SphereSet, find_critical_points, find_crit
 SAFETY_SYSTEMS = ("safety_planner",)
 #: Scenarios whose replan requests the ``replanning`` section plans again with every planner.
 REPLAN_SCENARIOS = ("planar_clear", "planar_return", "crs_fig7", "crs_two_people")
+#: trajopt only on these: on the CRS requests one call takes 30-145 s (measured once, with
+#: this bench before the restriction; docs/planning.md), which would blow the bench's budget.
+TRAJOPT_SCENARIOS = ("planar_clear", "planar_return")
 #: Scenarios of safety_tick and closed_loop; the first is the issue's primary.
 SCENARIOS = ("crs_two_people", "planar_clear")
 PRIMARY = SCENARIOS[0]
@@ -948,6 +951,8 @@ def _bench_replanning(settings: _Settings) -> dict:
         danger = replanner.planner.danger
         results = {}  # planner -> [(request index, ok, seconds)]
         for planner_name, planner_class in PLANNERS.items():
+            if planner_name == "trajopt" and name not in TRAJOPT_SCENARIOS:
+                continue
             planner = planner_class(danger)
             # direct is deterministic; trajopt's seed only reaches its RRT guess
             seeds = {"direct": 1, "trajopt": min(2, settings.replan_seeds)}.get(
@@ -957,20 +962,26 @@ def _bench_replanning(settings: _Settings) -> dict:
                 for seed in range(seeds):
                     started = time.perf_counter()
                     answer = planner.plan(dataclasses.replace(problem, seed=seed))
+                    ok = answer.status == PlanStatus.OK
                     results.setdefault(planner_name, []).append(
-                        (k, answer.status == PlanStatus.OK, time.perf_counter() - started))
-        solvable = {k for rows in results.values() for k, ok, _ in rows if ok}
+                        (k, ok, time.perf_counter() - started,
+                         answer.trajectory.end_time() - answer.trajectory.start_time()
+                         if ok else None))
+        solvable = {k for rows in results.values() for k, ok, _, _ in rows if ok}
         entry = {"requests": len(records), "solvable_requests": len(solvable),
                  "in_the_run": [r.answer.status.name.lower() for r in records]}
         for planner_name, rows in results.items():
-            times = np.array([t for _, _, t in rows])
-            on_solvable = [ok for k, ok, _ in rows if k in solvable]
+            times = np.array([t for _, _, t, _ in rows])
+            durations = [d for _, ok, _, d in rows if ok]
+            on_solvable = [ok for k, ok, _, _ in rows if k in solvable]
             entry[planner_name] = {
-                "calls": len(rows), "ok": int(sum(ok for _, ok, _ in rows)),
+                "calls": len(rows), "ok": int(sum(ok for _, ok, _, _ in rows)),
                 "success_on_solvable": (float(np.mean(on_solvable)) if on_solvable
                                         else None),
                 "median_s": float(np.median(times)) if len(times) else None,
-                "max_s": float(times.max()) if len(times) else None}
+                "max_s": float(times.max()) if len(times) else None,
+                "median_plan_duration_s": (float(np.median(durations)) if durations
+                                           else None)}
         out["by_scenario"][name] = entry
     return out
 
@@ -1089,9 +1100,11 @@ def format_table(results: dict) -> list[str]:
             p = e[planner]
             rate = ("-" if p["success_on_solvable"] is None
                     else f"{100 * p['success_on_solvable']:.0f} %")
-            add(("", "", f"  {planner}: OK on solvable / median / max",
-                 f"{rate} / {p['median_s']:.3f} s / {p['max_s']:.3f} s" if p["calls"]
-                 else "-"))
+            plan = ("-" if p["median_plan_duration_s"] is None
+                    else f"{p['median_plan_duration_s']:.1f} s")
+            add(("", "", f"  {planner}: OK on solvable / median / max; plan length",
+                 f"{rate} / {p['median_s']:.3f} s / {p['max_s']:.3f} s; {plan}"
+                 if p["calls"] else "-"))
     head = ("section", "case", "metric", "value")
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(3)]
     mach = results["machine"]

@@ -221,6 +221,25 @@ def test_no_request_before_retry_at():
     assert new.mode == Mode.HOLDING
 
 
+def test_a_request_restarts_both_clocks():
+    """The request clears the hold and blocked clocks: after a cancel, the blocked case needs
+    a full blocked_time at rest in danger (4 ticks of 0.25 s)."""
+    state = ModeState(mode=Mode.EVASIVE)
+    state, _ = step(state, calm(0.25), P)
+    state, _ = step(state, calm(0.5), P)
+    assert state.pending == Pending(1, 0.5, 1.5)
+    assert state.hold_timer == 0.0 and state.stuck_timer == 0.0
+    state, _ = step(state, danger(0.75), P)  # cancelled
+    assert state.pending is None
+    for t, stuck in ((1.0, 0.25), (1.25, 0.5), (1.5, 0.75)):
+        state, action = step(state, danger(t, at_rest=True), P)
+        assert action == Action.EVADE
+        assert state.mode == Mode.EVASIVE
+        assert state.stuck_timer == stuck
+    state, _ = step(state, danger(1.75, at_rest=True), P)
+    assert state.mode == Mode.HOLDING and state.goal_unreachable is True
+
+
 # --- EVASIVE: waiting for the answer -------------------------------------------------------
 
 def test_waiting_without_an_answer_changes_nothing():
@@ -260,6 +279,15 @@ def test_ok_answer_adopts_the_plan(mode):
                                     replans_rejected=4, replans_timed_out=2)
 
 
+def test_an_adopted_plan_starts_with_both_clocks_cleared():
+    state = waiting(request_id=3, time=2.0, deadline=3.0, hold_timer=0.25, stuck_timer=0.5)
+    new, action = step(state, calm(2.5, answer=ok(3)), P)
+    assert action == Action.ADOPT_PLAN
+    assert new.mode == Mode.NOMINAL
+    assert new.hold_timer == 0.0
+    assert new.stuck_timer == 0.0
+
+
 def test_ok_answer_is_taken_when_it_comes_even_if_the_arm_moves():
     new, action = step(waiting(request_id=3), moving(2.5, answer=ok(3)), P)
     assert action == Action.ADOPT_PLAN
@@ -289,6 +317,23 @@ def test_timed_out_answer_holds_and_counts_a_time_out():
     assert new.retry_at == 3.25  # 2.75 + 0.5
     assert new.backoff == 1.0
     assert new.counters == Counters(replan_requests=3, evasive_onsets=1, replans_timed_out=1)
+
+
+@pytest.mark.parametrize("answer", [refused(1), late(1)], ids=["no-safe-path", "timed-out"])
+def test_a_refusal_restarts_the_hold_time(answer):
+    """hold_time 1 s (4 ticks) longer than the back-off (0.5 s): the next request comes after
+    a full hold_time of calm counted from the refusal, whatever the hold timer held before."""
+    p = dataclasses.replace(P, hold_time=1.0)
+    state = waiting(request_id=1, time=1.0, deadline=2.0, hold_timer=0.75)
+    state, _ = step(state, calm(1.25, answer=answer), p)
+    assert state.mode == Mode.HOLDING and state.pending is None
+    assert state.hold_timer == 0.0
+    assert state.retry_at == 1.75
+    for t in (1.5, 1.75, 2.0):  # the back-off is over at 1.75, the hold time is not
+        state, _ = step(state, calm(t, answer=answer), p)
+        assert state.pending is None, t
+    state, _ = step(state, calm(2.25, answer=answer), p)
+    assert state.pending == Pending(2, 2.25, 3.25)
 
 
 def test_refusals_and_time_outs_share_one_backoff():
@@ -422,6 +467,9 @@ def test_evasive_at_rest_in_danger_for_blocked_time_holds():
     assert state.pending is None
     assert state.retry_at == -math.inf  # no back-off: nothing was refused
     assert state.counters == Counters(evasive_onsets=1)
+    assert state.stuck_timer == 0.0  # the clock restarts in HOLDING
+    state, _ = step(state, danger(1.25, at_rest=True), P)
+    assert state.mode == Mode.HOLDING and state.stuck_timer == 0.25
 
 
 def test_blocked_needs_the_arm_at_rest():
@@ -520,6 +568,37 @@ def test_fault_drops_the_pending_request():
     assert new.pending is None
     assert new.last_request_id == 3
     assert new.counters == Counters(replan_requests=3, evasive_onsets=1, faults=1)
+
+
+def test_a_fault_restarts_the_hold_clock():
+    """Calm must last hold_time (2 ticks) without a fault in between."""
+    state = ModeState(mode=Mode.EVASIVE)
+    state, _ = step(state, calm(0.25), P)
+    assert state.hold_timer == 0.25
+    state, _ = step(state, faulty(0.5), P)
+    assert state.hold_timer == 0.0
+    state, _ = step(state, calm(0.75), P)  # valid again: the first tick of calm
+    assert state.mode == Mode.EVASIVE and state.pending is None
+    assert state.hold_timer == 0.25
+    state, _ = step(state, calm(1.0), P)
+    assert state.pending == Pending(1, 1.0, 2.0)
+
+
+def test_a_fault_restarts_the_blocked_clock():
+    """At rest in danger for blocked_time (4 ticks) without a fault in between => HOLDING."""
+    state = ModeState(mode=Mode.EVASIVE)
+    for t in (0.25, 0.5, 0.75):
+        state, _ = step(state, danger(t, at_rest=True), P)
+    assert state.stuck_timer == 0.75
+    state, _ = step(state, faulty(1.0), P)
+    assert state.mode == Mode.FAULT
+    assert state.stuck_timer == 0.0
+    for t, stuck in ((1.25, 0.25), (1.5, 0.5), (1.75, 0.75)):
+        state, _ = step(state, danger(t, at_rest=True), P)
+        assert state.mode == Mode.EVASIVE, t
+        assert state.stuck_timer == stuck
+    state, _ = step(state, danger(2.0, at_rest=True), P)
+    assert state.mode == Mode.HOLDING and state.goal_unreachable is True
 
 
 def test_recovery_goes_to_evasive():
@@ -689,9 +768,34 @@ def test_mode_params_dt_must_be_positive(dt):
         ModeParams(threshold=THR, dt=dt)
 
 
+@pytest.mark.parametrize("field", ["blocked_time", "replan_timeout", "backoff_initial"])
+@pytest.mark.parametrize("value", [0.0, -0.5])
+def test_mode_params_times_must_be_positive(field, value):
+    with pytest.raises(ValueError, match=r"^ModeParams out of range: .*\(times > 0, "
+                       r"0 < backoff_initial <= backoff_cap\)$"):
+        ModeParams(**{"threshold": THR, field: value})
+
+
+@pytest.mark.parametrize("field", ["threshold", "hold_time"])
+def test_mode_params_threshold_and_hold_time_must_not_be_negative(field):
+    with pytest.raises(ValueError, match="^ModeParams out of range"):
+        ModeParams(**{"threshold": THR, field: -1e-3})
+
+
 def test_mode_params_valid_edges_are_accepted():
     p = ModeParams(threshold=0.0, hold_time=0.0, backoff_initial=2.0, backoff_cap=2.0)
     assert p.backoff_initial == p.backoff_cap == 2.0
+
+
+def test_zero_hold_time_still_needs_calm_before_a_request():
+    p = dataclasses.replace(P, hold_time=0.0)
+    state = ModeState(mode=Mode.EVASIVE)
+    for k in range(1, 5):
+        state, _ = step(state, danger(0.25 * k), p)
+        assert state.pending is None, k
+    assert state.counters.replan_requests == 0
+    state, _ = step(state, calm(1.25), p)  # the first calm tick: asked at once
+    assert state.pending == Pending(1, 1.25, 2.25)
 
 
 # --- Counters, ModeState --------------------------------------------------------------------

@@ -17,6 +17,7 @@ docstring, with M from plant.CalcMassMatrix.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -28,7 +29,7 @@ from drake_safety.core.danger import DangerParams
 from drake_safety.core.spheres import SphereSet
 from drake_safety.core.virtual_force import VirtualForceParams
 from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
-from drake_safety.planning.mode_machine import Mode, ModeParams
+from drake_safety.planning.mode_machine import Counters, Mode, ModeParams, ModeState, Pending
 from drake_safety.planning.problem import PlanAnswer, PlanStatus, ReplanRequest
 from drake_safety.planning.task_plan import ActivePlan
 from drake_safety.systems.safety_planner import STATUS_FIELDS, SafetyPlanner
@@ -118,6 +119,8 @@ class Rig:
                  q_lower=Q_LO, q_upper=Q_HI, v_limit=V_LIM, **kwargs):
         plant, spheres = arm
         kwargs.setdefault("stale_timeout", 1e9)
+        if kwargs["stale_timeout"] is None:  # the SafetyPlanner default
+            del kwargs["stale_timeout"]
         self.planner = SafetyPlanner(
             DangerEvaluation(plant, spheres, PARAMS, CAP), forces, modes,
             _plan([measured]) if plan is None else plan, q_lower=q_lower, q_upper=q_upper,
@@ -305,6 +308,13 @@ def test_nominal_follows_the_plan_and_looks_one_step_ahead(arm, reference):
         now = _expected_summary(reference, rows[k], obstacles, k_obstacles)
         assert abs(expected[0] - now[0]) > 0.005
         assert expected[3][2] == -1 and expected[2][2] == 0  # the far obstacle: no region
+        # the report acted on in NOMINAL is the look-ahead one, and so is the status max_di
+        np.testing.assert_allclose(rig.report.di,
+                                   reference.evaluate(rows[k + 1][:3], rows[k + 1][3:],
+                                                      obstacles).di, rtol=1e-12)
+        assert rig.status("max_di") == pytest.approx(expected[0], rel=1e-12)
+        assert rig.report.time == pytest.approx(k * DT, abs=1e-12)
+        assert rig.measured_report.time == pytest.approx(k * DT, abs=1e-12)
         # the measured summary: the DI at the measured state (neither commanded nor planned)
         _assert_summary(rig.measured_summary, measured)
         assert abs(measured[0] - expected[0]) > 0.01 and abs(measured[0] - now[0]) > 0.01
@@ -382,6 +392,7 @@ def test_trigger_from_the_planned_next_state_alone(arm, reference):
     np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
     np.testing.assert_allclose(rig.forces, F, rtol=1e-12)
     assert np.abs(rig.commanded[:3] - rows[3][:3]).max() > 0.3
+    assert rig.report.time == pytest.approx(3 * DT, abs=1e-12)  # evaluated in this tick
     # the plan stays discarded: the safety trajectory goes on from the commanded state
     for _ in range(3):
         expected, F, _, _, _ = _hand_tick(reference, expected, OBSTACLE_A)
@@ -390,6 +401,7 @@ def test_trigger_from_the_planned_next_state_alone(arm, reference):
         np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
         np.testing.assert_allclose(rig.forces, F, rtol=1e-12)
         _assert_summary(rig.planned_summary, EMPTY_SUMMARY)  # no look-ahead outside NOMINAL
+        assert rig.report.time == pytest.approx(rig.last_tick_time, abs=1e-12)
 
 
 def test_trigger_from_the_measured_state_alone(arm, reference):
@@ -560,6 +572,10 @@ def test_nan_measured_state_is_a_fault_and_a_controlled_stop(arm, reference):
     np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
     np.testing.assert_allclose(rig.forces, F, rtol=1e-12)
     _assert_summary(rig.measured_summary, EMPTY_SUMMARY)
+    # a stop acts on no danger report; the NaN measured state has no critical point
+    assert rig.status("max_di") == 0.0
+    assert len(rig.report) == 0 and rig.report.max_di == 0.0
+    assert len(rig.measured_report) == 0
     # the fault is counted once; the stop brings the command to rest, monotonically
     speeds = []
     for _ in range(10):
@@ -568,6 +584,50 @@ def test_nan_measured_state_is_a_fault_and_a_controlled_stop(arm, reference):
     assert rig.mode == Mode.FAULT and rig.status("faults") == 1
     assert all(b <= a for a, b in zip(speeds, speeds[1:], strict=False))
     np.testing.assert_array_equal(rig.commanded[3:], np.zeros(3))
+
+
+def test_a_nan_measured_state_gives_an_invalid_measured_report(arm):
+    rig = Rig(arm, measured=MOVING_ROWS[0], plan=_plan(MOVING_ROWS)).tick(3)
+    rig.set(measured_state=np.r_[np.nan, MOVING_ROWS[0][1:]])
+    rig.tick()
+    assert rig.mode == Mode.FAULT
+    report = rig.measured_report
+    assert len(report) == 0
+    assert report.problems and not report.valid
+    assert report.time == pytest.approx(rig.last_tick_time, abs=1e-12)
+
+
+def test_default_stale_timeout_is_50_ms(arm):
+    rig = Rig(arm, measured=np.array([0.2, 0.3, -0.1, 0.0, 0.0, 0.0]),
+              obstacles=_obstacles([[3.0, 0.0, 3.0]], stamp=0.0), stale_timeout=None)
+    rig.tick(51)  # ticks at 0 .. 0.050 s: the data is at most 50 ms old
+    assert rig.mode == Mode.NOMINAL and rig.status("faults") == 0
+    rig.tick()  # t = 0.051 s
+    assert rig.mode == Mode.FAULT and rig.status("faults") == 1
+
+
+def test_a_plan_with_a_non_finite_state_is_a_fault_and_never_emitted(arm):
+    """Row 1 of the (initial, unchecked) plan is NaN: on tick 0 it is the plan's next state,
+    whose evaluation is invalid: a fault, the stop seeded at the measured state (at rest: it
+    stays). Then the inputs are valid (the evasive logic evaluates the commanded state): back
+    to EVASIVE. ``planner_state`` never holds NaN: the planned state keeps its last finite value
+    (row 0) while the plan's state is NaN."""
+    rows = np.array([SAFE_AT_REST + np.r_[0.0, 0.0, 0.1, 0.0, 0.0, 0.0], np.full(6, np.nan)])
+    rig = Rig(arm, measured=SAFE_AT_REST, plan=_plan(rows), obstacles=OBSTACLE_A)
+    rig.tick()  # Rig.tick checks that planner_state is finite
+    assert rig.mode == Mode.FAULT
+    assert rig.status("faults") == 1 and rig.status("fault_active") == 1
+    np.testing.assert_array_equal(rig.commanded, SAFE_AT_REST)
+    np.testing.assert_array_equal(rig.planned_state, rows[0])
+    _assert_summary(rig.planned_summary, EMPTY_SUMMARY)
+    for _ in range(5):
+        rig.tick()
+        assert rig.mode == Mode.EVASIVE
+        assert rig.status("faults") == 1 and rig.status("fault_active") == 0
+        assert rig.status("plan_complete") == 1
+        np.testing.assert_array_equal(rig.commanded, SAFE_AT_REST)
+        np.testing.assert_array_equal(rig.forces, np.zeros(3))
+        np.testing.assert_array_equal(rig.planned_state, rows[0])
 
 
 def _stale(rig):
@@ -708,6 +768,12 @@ def test_calm_requests_a_replan_and_adopts_the_answer(arm, reference):
     np.testing.assert_array_equal(request.obstacles.radii, OBSTACLE_A.radii)
     assert request.obstacles.stamp == OBSTACLE_A.stamp
     assert rig.mode == Mode.EVASIVE
+    # the mode machine's state, as output and as read from the context
+    modes = rig.planner.mode_state_output.Eval(rig.context)
+    assert modes.mode == Mode.EVASIVE
+    assert modes.pending == Pending(1, request.time, request.deadline)
+    assert modes.counters == Counters(replan_requests=1, evasive_onsets=1)
+    assert rig.planner.mode_state(rig.context) == modes
     # no answer yet (the answer input still carries plan 0): keep waiting, no new request
     rig.tick(5)
     assert rig.request.request_id == 1 and rig.mode == Mode.EVASIVE
@@ -833,15 +899,122 @@ def test_a_timed_out_answer_counts_as_timed_out(arm):
     assert rig.status("awaiting_plan") == 0
 
 
-def test_no_request_while_the_measured_arm_moves(arm):
-    """``at_rest`` needs the measured speed too: the command holds still, the arm does not."""
+@pytest.mark.parametrize("speed", [2 * REST_SPEED, REST_SPEED], ids=["twice", "exactly"])
+def test_no_request_while_the_measured_arm_moves(arm, speed):
+    """``at_rest`` needs the measured speed too, below the rest speed: the command holds still,
+    the arm does not (at the rest speed exactly is not below it)."""
     rig = _evade_from_the_plan(arm)
-    rig.set(measured_state=SAFE_AT_REST + np.r_[0, 0, 0, 0, 0, 2 * REST_SPEED])
+    rig.set(measured_state=SAFE_AT_REST + np.r_[0, 0, 0, 0, 0, speed])
     rig.tick(3 * HOLD_TICKS)
     assert rig.request.request_id == 0 and rig.mode == Mode.EVASIVE
     np.testing.assert_array_equal(rig.commanded, SAFE_AT_REST)
     rig.set(measured_state=SAFE_AT_REST)
     _request_after_hold(rig)
+
+
+def test_the_request_waits_for_the_commanded_state_to_come_to_rest(arm, reference):
+    """``at_rest`` needs the commanded speed too: seeded moving (joint 1 at 0.05 rad/s), the
+    command decays by eq (10) while the measured arm stops at once; calm starts only at the
+    tick after the command is below the rest speed. The adoption tick has no virtual forces and
+    reports the danger at the commanded state it evaluated."""
+    moving = SAFE_AT_REST + np.r_[0.0, 0.0, 0.0, 0.05, 0.0, 0.0]
+    rig = Rig(arm, measured=moving, plan=_plan([DANGER_AT_REST]), obstacles=OBSTACLE_A)
+    rig.tick()  # the trigger: seeded at the moving measured state, one step
+    assert rig.mode == Mode.EVASIVE
+    expected, _, cases, _, _ = _hand_tick(reference, moving, OBSTACLE_A)
+    assert cases == [0, 0, 0]
+    np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
+    rig.set(measured_state=SAFE_AT_REST)
+    # the hand chain: the command after the trigger tick and each later one
+    chain = [expected]
+    while np.abs(chain[-1][3:]).max() >= REST_SPEED:
+        chain.append(_hand_tick(reference, chain[-1], OBSTACLE_A)[0])
+    m = len(chain) - 1  # chain[m]: the first command below the rest speed
+    assert m > 2 * HOLD_TICKS  # the measured arm alone would have been calm long before
+    # tick i (the trigger is tick 1) starts from chain[i - 2]: calm from tick m + 2 on
+    request_tick = m + 2 + HOLD_TICKS - 1
+    for i in range(2, request_tick + 1):
+        expected, F, _, _, _ = _hand_tick(reference, expected, OBSTACLE_A)
+        rig.tick()
+        np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
+        assert rig.request.request_id == (1 if i == request_tick else 0), i
+    assert F[0] < 0  # the command still moves: eq (10) acts on joint 1
+    np.testing.assert_allclose(rig.forces, F, rtol=1e-9)
+    q0 = rig.request.q_start
+    np.testing.assert_allclose(q0, expected[:3], rtol=0, atol=1e-12)
+    trajectory = PiecewisePolynomial.CubicHermite([0.0, 0.02], np.c_[q0, q0 + 0.01],
+                                                  np.zeros((3, 2)))
+    rig.set(answer=PlanAnswer(1, PlanStatus.OK, trajectory))
+    rig.tick()
+    assert rig.mode == Mode.NOMINAL and rig.status("plan_id") == 1
+    np.testing.assert_array_equal(rig.forces, np.zeros(3))
+    np.testing.assert_allclose(rig.commanded, np.r_[q0, 0.0, 0.0, 0.0], rtol=0, atol=1e-12)
+    evaluated = reference.evaluate(expected[:3], expected[3:], OBSTACLE_A)
+    assert len(rig.report) == len(evaluated) > 0
+    np.testing.assert_allclose(rig.report.distance, evaluated.distance, rtol=1e-9)
+    assert rig.report.time == pytest.approx(rig.last_tick_time, abs=1e-12)
+    assert rig.status("max_di") == pytest.approx(evaluated.max_di, abs=1e-15)
+
+
+@pytest.mark.parametrize("above", [False, True], ids=["at-rest-speed", "ulp-above"])
+def test_a_command_at_exactly_the_rest_speed_is_not_at_rest(arm, reference, above):
+    """The measured arm is at rest in danger (the blocked case) while the command is pushed at
+    its velocity limit (0.05 rad/s on some joint). With the rest speed equal to that limit the
+    command is not below it: not at rest, the blocked clock does not run; with a rest speed one
+    ulp above the limit it is at rest: HOLDING after blocked_time (20 ticks)."""
+    v_lim = np.full(3, 0.05)
+    rest_speed = np.nextafter(0.05, 1.0) if above else 0.05
+    modes = dataclasses.replace(MODES, blocked_time=0.02)
+    rig = Rig(arm, measured=DANGER_AT_REST, plan=_plan([DANGER_AT_REST]), obstacles=OBSTACLE_A,
+              modes=modes, v_limit=v_lim, rest_speed=rest_speed)
+    rig.tick()  # the trigger
+    expected = _hand_tick(reference, DANGER_AT_REST, OBSTACLE_A, v_lim=v_lim)[0]
+    np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
+    for i in range(2, 22):  # tick i starts from the command after tick i - 1
+        assert np.abs(expected[3:]).max() == 0.05  # at the limit
+        expected = _hand_tick(reference, expected, OBSTACLE_A, v_lim=v_lim)[0]
+        rig.tick()
+        np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
+        if i < 21 or not above:
+            assert rig.mode == Mode.EVASIVE, i
+    assert rig.mode == (Mode.HOLDING if above else Mode.EVASIVE)
+    assert rig.status("goal_unreachable") == (1 if above else 0)
+
+
+def test_danger_at_the_commanded_state_alone_cancels_the_request(arm, reference):
+    """``acting_di`` takes the commanded state too: while a request is pending, a sphere appears
+    next to the commanded configuration (at rest) while the measured arm, lagging elsewhere, is
+    far from it: the request is cancelled and the command evades."""
+    rig = _evade_from_the_plan(arm)
+    _request_after_hold(rig)
+    np.testing.assert_array_equal(rig.commanded, SAFE_AT_REST)
+    lagging = np.array([0.5, -0.3, 0.6, 0.0, 0.0, 0.0])
+    near = _obstacles([[1.0, 0.0, -0.1]])
+    assert _max_di(reference, SAFE_AT_REST, near) > PARAMS.threshold
+    assert _max_di(reference, lagging, near) == 0.0
+    rig.set(measured_state=lagging, obstacles=near)
+    rig.tick()
+    assert rig.mode == Mode.EVASIVE and rig.status("awaiting_plan") == 0
+    assert rig.status("replan_requests") == 1 and rig.status("replans_rejected") == 0
+    assert rig.status("replans_timed_out") == 0
+    expected, F, _, _, _ = _hand_tick(reference, SAFE_AT_REST, near)
+    np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(rig.forces, F, rtol=1e-9)
+
+
+def test_with_no_sphere_perceived_the_plan_runs_and_calm_asks(arm):
+    """No sphere at all: no critical point, so no danger (DI 0): NOMINAL follows the plan; in
+    EVASIVE (entered while a sphere was there) calm asks for a replan after hold_time."""
+    rig = Rig(arm, measured=MOVING_ROWS[0], plan=_plan(MOVING_ROWS), obstacles=SphereSet.empty())
+    for k in range(5):
+        rig.tick()
+        assert rig.mode == Mode.NOMINAL and rig.status("evasive_onsets") == 0
+        np.testing.assert_array_equal(rig.commanded, MOVING_ROWS[k])
+        _assert_summary(rig.planned_summary, EMPTY_SUMMARY)
+    rig = _evade_from_the_plan(arm)
+    rig.set(obstacles=SphereSet.empty())
+    _request_after_hold(rig)
+    assert rig.mode == Mode.EVASIVE
 
 
 def test_danger_at_the_measured_state_keeps_evading_and_blocks(arm, reference):
@@ -903,6 +1076,8 @@ def test_disabled_passes_the_plan_through_danger(arm, reference):
                         _expected_summary(reference, SINGLE_STATE, OBSTACLE_A, 1))
         _assert_summary(rig.planned_summary,
                         _expected_summary(reference, rows[k + 1], OBSTACLE_A, 1))
+        assert rig.status("max_di") == pytest.approx(_max_di(reference, rows[k + 1],
+                                                             OBSTACLE_A), rel=1e-12)
     assert rig.request.request_id == 0
 
 
@@ -913,6 +1088,20 @@ def test_initial_summaries_report_no_region(arm):
     rig = Rig(arm, measured=SAFE_AT_REST, num_obstacles=2)  # Initialize only, no tick
     for summary in (rig.measured_summary, rig.planned_summary):
         _assert_summary(summary, (0.0, NO_DISTANCE_M, np.zeros(2), np.full(2, -1.0)))
+
+
+def test_reports_and_mode_state_before_the_first_tick(arm, reference):
+    """Before any tick: both reports are empty (no critical point, valid, at t = 0, naming the
+    arm's links) and the mode machine is in its initial state."""
+    rig = Rig(arm, measured=SAFE_AT_REST, obstacles=OBSTACLE_A)
+    for report in (rig.report, rig.measured_report):
+        assert isinstance(report, DangerReport)
+        assert len(report) == 0 and report.max_di == 0.0
+        assert report.time == 0.0 and report.problems == ()
+        assert report.link_names == tuple(reference.link_names) and len(report.link_names) == 3
+        assert report.distance_gradient.shape == (0, 3)
+    assert rig.planner.mode_state(rig.context) == ModeState()
+    assert rig.planner.mode_state_output.Eval(rig.context) == ModeState()
 
 
 def test_initial_command_without_a_measured_state_is_within_the_limits(arm):
@@ -948,17 +1137,19 @@ def _build(arm, **overrides):
 
 
 @pytest.mark.parametrize("overrides, match", [
-    (dict(q_lower=Q_LO[:2]), "q_lower must have 3 entries"),
-    (dict(q_upper=np.r_[Q_HI, 1.0]), "q_upper must have 3 entries"),
-    (dict(v_limit=[1.0, 1.0]), "v_limit must have 3 entries"),
-    (dict(v_limit=[1.0, 0.0, 1.0]), "v_limit must be finite and > 0"),
-    (dict(v_limit=[1.0, -1.0, 1.0]), "v_limit must be finite and > 0"),
-    (dict(v_limit=[1.0, np.inf, 1.0]), "v_limit must be finite and > 0"),
-    (dict(q_lower=Q_HI, q_upper=Q_LO), "q_lower must be <= q_upper"),
-    (dict(rest_speed=0.0), "rest_speed and stale_timeout must be > 0"),
-    (dict(stale_timeout=-1.0), "rest_speed and stale_timeout must be > 0"),
-    (dict(plan=_plan([np.zeros(4)])), "initial plan must have 6 columns"),
-    (dict(plan=_plan([np.zeros(7), np.zeros(7)])), "initial plan must have 6 columns"),
+    (dict(q_lower=Q_LO[:2]), "^SafetyPlanner q_lower must have 3 entries"),
+    (dict(q_upper=np.r_[Q_HI, 1.0]), "^SafetyPlanner q_upper must have 3 entries"),
+    (dict(v_limit=[1.0, 1.0]), "^SafetyPlanner v_limit must have 3 entries"),
+    (dict(v_limit=[1.0, 0.0, 1.0]), "^SafetyPlanner v_limit must be finite and > 0$"),
+    (dict(v_limit=[1.0, -1.0, 1.0]), "^SafetyPlanner v_limit must be finite and > 0$"),
+    (dict(v_limit=[1.0, np.inf, 1.0]), "^SafetyPlanner v_limit must be finite and > 0$"),
+    (dict(q_lower=Q_HI, q_upper=Q_LO), "^SafetyPlanner q_lower must be <= q_upper$"),
+    (dict(rest_speed=0.0), "^SafetyPlanner rest_speed and stale_timeout must be > 0$"),
+    (dict(stale_timeout=-1.0), "^SafetyPlanner rest_speed and stale_timeout must be > 0$"),
+    (dict(stale_timeout=0.0), "^SafetyPlanner rest_speed and stale_timeout must be > 0$"),
+    (dict(plan=_plan([np.zeros(4)])), "^SafetyPlanner initial plan must have 6 columns$"),
+    (dict(plan=_plan([np.zeros(7), np.zeros(7)])),
+     "^SafetyPlanner initial plan must have 6 columns$"),
 ])
 def test_constructor_validation(arm, overrides, match):
     with pytest.raises(ValueError, match=match):
@@ -969,3 +1160,82 @@ def test_constructor_accepts_valid_arguments(arm):
     planner = _build(arm, num_obstacles=2)
     assert planner.num_joints == 3
     assert planner.planner_state_output.size() == sum(SafetyPlanner.state_layout(3, 2))
+
+
+def test_a_locked_joint_is_accepted_and_held(arm):
+    """q_lower == q_upper (joint 1 locked at 0.1): valid; the command holds it there."""
+    q_lower, q_upper = np.r_[0.1, Q_LO[1:]], np.r_[0.1, Q_HI[1:]]
+    rows = np.array([[0.3, 0.2, -0.1, 0.5, 0.0, 0.0], [-0.2, 0.2, -0.1, -0.5, 0.0, 0.0]])
+    rig = Rig(arm, measured=rows[0], plan=_plan(rows), q_lower=q_lower, q_upper=q_upper)
+    for k in range(2):
+        rig.tick()
+        assert rig.mode == Mode.NOMINAL
+        np.testing.assert_array_equal(rig.commanded, np.r_[0.1, rows[k][1:]])
+
+
+def test_ports_have_the_documented_names_and_values(arm):
+    planner = _build(arm)
+    inputs = {"measured_state": planner.measured_state_input, "obstacles": planner.obstacles_input,
+              "answer": planner.answer_input}
+    for name, port in inputs.items():
+        assert planner.GetInputPort(name).get_index() == port.get_index(), name
+    assert planner.measured_state_input.size() == 6
+    obstacles = planner.obstacles_input.Allocate().get_value()
+    assert isinstance(obstacles, SphereSet) and len(obstacles) == 0
+    answer = planner.answer_input.Allocate().get_value()  # the answer before any request
+    assert isinstance(answer, PlanAnswer)
+    assert answer.request_id == 0 and answer.status == PlanStatus.OK
+    outputs = {"planner_state": planner.planner_state_output,
+               "request": planner.request_output,
+               "commanded_report": planner.commanded_report_output,
+               "measured_report": planner.measured_report_output,
+               "mode_state": planner.mode_state_output}
+    assert planner.num_output_ports() == len(outputs)
+    for name, port in outputs.items():
+        assert planner.GetOutputPort(name).get_index() == port.get_index(), name
+    request = planner.request_output.Allocate().get_value()
+    assert isinstance(request, ReplanRequest) and request.request_id == 0
+    np.testing.assert_array_equal(request.q_start, np.zeros(3))
+    for port in (planner.commanded_report_output, planner.measured_report_output):
+        report = port.Allocate().get_value()
+        assert isinstance(report, DangerReport) and len(report) == 0
+    assert planner.mode_state_output.Allocate().get_value() == ModeState()
+    # every output is the state's (discrete or abstract): no algebraic loop through the planner
+    assert not planner.HasAnyDirectFeedthrough()
+
+
+# ------------------------------------------------------------------------------- (i) layout
+
+
+def test_state_layout_by_hand():
+    """commanded (2n) | forces (n) | mode (1) | status (12) | planned (2n) | two summaries
+    (2 + 2K each); K defaults to 1 and is at least 1."""
+    assert len(STATUS_FIELDS) == 12
+    assert SafetyPlanner.state_layout(3) == (6, 3, 1, 12, 6, 4, 4)
+    assert SafetyPlanner.state_layout(3, 0) == (6, 3, 1, 12, 6, 4, 4)
+    assert SafetyPlanner.state_layout(2, 3) == (4, 2, 1, 12, 4, 8, 8)
+
+
+def test_split_state_and_split_summary_by_hand(arm):
+    planner = _build(arm, num_obstacles=2)
+    x = np.arange(40.0)  # 6 + 3 + 1 + 12 + 6 + 6 + 6
+    parts = planner.split_state(x)
+    assert list(parts) == list(SafetyPlanner.LAYOUT_NAMES)
+    np.testing.assert_array_equal(parts["commanded_state"], np.arange(0, 6))
+    np.testing.assert_array_equal(parts["virtual_forces"], np.arange(6, 9))
+    np.testing.assert_array_equal(parts["mode"], [9])
+    np.testing.assert_array_equal(parts["status"], np.arange(10, 22))
+    np.testing.assert_array_equal(parts["planned_state"], np.arange(22, 28))
+    np.testing.assert_array_equal(parts["measured_summary"], np.arange(28, 34))
+    np.testing.assert_array_equal(parts["planned_summary"], np.arange(34, 40))
+    assert SafetyPlanner.status_field(parts["status"], "plan_id") == 20
+    # a summary with K = 3: [max DI, min distance, DI per obstacle, region per obstacle]
+    summary = SafetyPlanner.split_summary([0.9, 0.12, 0.9, 0.0, 0.4, 3, -1, 7])
+    np.testing.assert_array_equal(summary["max_danger_index"], [0.9])
+    np.testing.assert_array_equal(summary["min_distance"], [0.12])
+    np.testing.assert_array_equal(summary["obstacle_danger_index"], [0.9, 0.0, 0.4])
+    np.testing.assert_array_equal(summary["obstacle_region"], [3, -1, 7])
+    log = SafetyPlanner.split_summary(np.array([[0.5, 0.2, 0.5, 2], [0.0, 1e3, 0.0, -1]]))
+    np.testing.assert_array_equal(log["max_danger_index"], [[0.5], [0.0]])
+    np.testing.assert_array_equal(log["min_distance"], [[0.2], [1e3]])
+    np.testing.assert_array_equal(log["obstacle_region"], [[2], [-1]])

@@ -68,6 +68,7 @@ _STATUS = {name: k for k, name in enumerate(STATUS_FIELDS)}
 #: min distance reported with no critical point [m].
 NO_DISTANCE_M = 1e3
 _NO_DI = np.zeros(0)
+_STOPPED = ("controlled stop: no danger evaluated to act on",)
 _NO_ID = np.zeros(0, np.int64)
 
 
@@ -312,7 +313,8 @@ class SafetyPlanner(LeafSystem):
         evaluate = self._evaluation.evaluate
         finite_m = bool(np.isfinite(x_m).all())
 
-        measured = evaluate(x_m[:n], x_m[n:], obstacles, t) if finite_m else None
+        # a non-finite measured state gives a report with problems (a fault), never "safe"
+        measured = evaluate(x_m[:n], x_m[n:], obstacles, t)
         planned = commanded = M = None
         if modes.mode == Mode.NOMINAL or not self._enabled:
             nxt = plan.state(t + dt)
@@ -320,7 +322,7 @@ class SafetyPlanner(LeafSystem):
         else:
             commanded, M = evaluate(q_c, v_c, obstacles, t, with_mass_matrix=True)
         reasons = self._fault_reasons(t, x_m, obstacles, (measured, planned, commanded))
-        di_m = measured.max_di if measured is not None else 0.0
+        di_m = measured.max_di
         force = np.zeros(n)
 
         if not self._enabled:  # --no-safety: the plan drives the arm, danger only logged
@@ -373,13 +375,14 @@ class SafetyPlanner(LeafSystem):
         x[:n], x[n:2 * n], x[o[1]:o[2]] = q_c, v_c, force
         x[o[2]] = modes.mode
         x[o[4]:o[5]] = plan.state(t)
-        self._summary(measured, x[o[5]:o[6]])
+        self._summary(measured, x[o[5]:o[6]])  # no rows when invalid: DI 0, no region
         self._summary(planned, x[o[6]:o[7]])
         if not np.isfinite(x).all():  # defensive, unreachable by design: never emit NaN
             previous = context.get_discrete_state(self._x_index).value()
             x = np.where(np.isfinite(x), x, np.nan_to_num(previous))
             x[n:3 * n] = np.nan_to_num(x[n:3 * n])
         state.get_mutable_discrete_state(self._x_index).SetFromVector(x)
+        if acted is None:  # a controlled stop: no danger was evaluated to act on
+            acted = DangerReport.empty(n, t, self._evaluation.link_names, _STOPPED)
         state.get_mutable_abstract_state(self._memory_index).set_value(PlannerMemory(
-            modes, plan, request, acted if acted is not None else self._empty_report,
-            measured if measured is not None else self._empty_report))
+            modes, plan, request, acted, measured))
