@@ -287,3 +287,25 @@ def test_region_codes_out_of_range_are_problems():
         s = SphereSet(np.zeros((2, 3)), [0.1, 0.1], np.zeros((2, 3)), [0, 0], 0.0,
                       validate=False, regions=bad)
         assert any("regions" in p for p in s.problems())
+
+
+def test_problems_fast_path_finds_what_the_element_checks_find():
+    """The compiled one-pass check: NaN or inf anywhere is a problem, huge finite values are
+    none, a negative radius is one, and a regions problem survives ``moved``."""
+    base = SphereSet(np.zeros((3, 3)), np.full(3, 0.1), np.zeros((3, 3)), [0, 0, 1], 0.0)
+    assert base.problems() == []
+    big = np.full((3, 3), 1e308)  # finite, but its sum overflows to inf
+    assert base.moved(big, -big, 1.0).problems() == []
+    for p, v, r, what in [
+            (np.where(np.eye(3, dtype=bool), np.nan, 0.0), np.zeros((3, 3)), None, "p_WC"),
+            (np.zeros((3, 3)), np.full((3, 3), -np.inf), None, "v_WC"),
+            (np.zeros((3, 3)), np.zeros((3, 3)), [0.1, -0.1, 0.1], "radii"),
+            (np.zeros((3, 3)), np.zeros((3, 3)), [0.1, np.inf, 0.1], "radii")]:
+        problems = base.moved(p, v, 1.0, radii=r).problems()
+        assert problems and any(what in q for q in problems), (what, problems)
+    assert base.moved(np.zeros((3, 3)), np.zeros((3, 3)), np.nan).problems()
+    bad_regions = SphereSet(np.zeros((2, 3)), np.full(2, 0.1), np.zeros((2, 3)), [0, 1], 0.0,
+                            validate=False, regions=[0, 99])
+    assert any("regions" in q for q in bad_regions.problems())
+    assert any("regions" in q for q in bad_regions.moved(np.ones((2, 3)), np.zeros((2, 3)),
+                                                         1.0).problems())

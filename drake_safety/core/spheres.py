@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import math
 
 import numpy as np
 
@@ -73,7 +74,16 @@ class SphereSet:
         """What makes this set unusable (empty list: it is valid). Computed once."""
         return list(self._problems)
 
-    def _find_problems(self) -> tuple[str, ...]:
+    def _find_problems(self, regions_checked: bool = False) -> tuple[str, ...]:
+        """The problems (see ``problems``). Fast path: the compiled one-pass check of the
+        arrays (kernels.spheres_valid; only C-contiguous float64 arrays, which ``moved`` and
+        the constructor make). With ``regions_checked`` the regions (unchanged from a
+        checked set) are not checked again."""
+        p, r, v = self.p_WC, self.radii, self.v_WC
+        if (p.dtype == np.float64 and p.flags.c_contiguous and v.flags.c_contiguous
+                and r.flags.c_contiguous and _kernels().spheres_valid(p, r, v)
+                and math.isfinite(self.stamp) and (regions_checked or self._regions_ok())):
+            return ()
         out = []
         for name in ("p_WC", "radii", "v_WC"):
             if not np.isfinite(getattr(self, name)).all():
@@ -82,11 +92,14 @@ class SphereSet:
             out.append("SphereSet.radii must be >= 0")
         if not np.isfinite(self.stamp):
             out.append(f"SphereSet.stamp must be finite, got {self.stamp}")
-        if self.regions.size and (self.regions.min() < -1
-                                  or self.regions.max() >= _NUM_BODY_REGIONS):
+        if not (regions_checked or self._regions_ok()):
             out.append(f"SphereSet.regions must be body-region codes in "
                        f"[-1, {_NUM_BODY_REGIONS - 1}]")
         return tuple(out)
+
+    def _regions_ok(self) -> bool:
+        return not self.regions.size or (self.regions.min() >= -1
+                                         and self.regions.max() < _NUM_BODY_REGIONS)
 
     def __post_init__(self, validate: bool):
         p = _frozen_array("p_WC", self.p_WC, (3,))
@@ -138,7 +151,10 @@ class SphereSet:
                             ("obstacle_ids", self.obstacle_ids), ("regions", self.regions),
                             ("stamp", float(stamp))):
             object.__setattr__(out, name, value)
-        object.__setattr__(out, "_problems", out._find_problems())
+        # ids and regions are this set's (checked when it was made: a regions problem, if
+        # any, is in its problems and checked again here)
+        object.__setattr__(out, "_problems", out._find_problems(
+            regions_checked=not any("regions" in q for q in self._problems)))
         if "obstacle_groups" in self.__dict__:  # same ids: the same grouping
             object.__setattr__(out, "obstacle_groups", self.__dict__["obstacle_groups"])
         return out

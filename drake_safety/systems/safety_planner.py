@@ -49,7 +49,6 @@ from drake_safety.core.virtual_force import (
     VirtualForceParams,
     integrate_commanded_state,
     joint_accelerations,
-    joint_virtual_forces,
 )
 from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
 from drake_safety.planning import mode_machine
@@ -272,11 +271,16 @@ class SafetyPlanner(LeafSystem):
         return tuple(reasons)
 
     def _evasive_step(self, q_c, v_c, report, M):
-        """One tick of the safety trajectory from the commanded state (eqs 7, 8, 10)."""
-        force, _ = joint_virtual_forces(report.di, report.distance_gradient, v_c, self._forces)
-        qdd = joint_accelerations(force, M, self._forces.max_acceleration)
-        q, v = integrate_commanded_state(q_c, v_c, qdd, self._dt, self._q_lower,
-                                         self._q_upper, self._v_limit)
+        """One tick of the safety trajectory from the commanded state (eqs 7, 8, 10): the
+        compiled ``kernels.evasive_step`` (virtual_force.py's functions are its reference)."""
+        n, f = self._n, self._forces
+        q, v, force = np.empty(n), np.empty(n), np.empty(n)
+        kernels.evasive_step(
+            np.ascontiguousarray(report.di), np.ascontiguousarray(report.distance_gradient),
+            np.ascontiguousarray(v_c), np.ascontiguousarray(q_c), np.ascontiguousarray(
+                np.diag(M)), f.km, f.damping, f.extra_damping, f.activation, f.min_gradient,
+            f.max_acceleration, self._dt, self._q_lower, self._q_upper, self._v_limit, q, v,
+            force)
         return q, v, force
 
     def _stop_step(self, q_c, v_c):
