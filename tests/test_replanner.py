@@ -13,11 +13,21 @@ import math
 
 import numpy as np
 import pytest
+from planning_cases import (
+    CAP,
+    FAR,
+    FIG5,
+    GOAL,
+    HOLD,
+    LIMITS,
+    assert_within_limits,
+    dense_max_di,
+    spheres,
+)
 from pydrake.systems.analysis import Simulator
 from pydrake.trajectories import PiecewisePolynomial
 
 from drake_safety.core.danger import TABLE1
-from drake_safety.core.spheres import SphereSet
 from drake_safety.danger_evaluation import DangerEvaluation
 from drake_safety.planning.planners import DirectPlanner, RrtConnectPlanner
 from drake_safety.planning.problem import (
@@ -35,23 +45,6 @@ from drake_safety.planning.problem import (
 )
 from drake_safety.systems.replanner import NoRequest, Replanner
 
-CAP = 4.5
-LIMITS = JointLimits(np.array([-math.pi, -2.6, -2.6]), np.array([math.pi, 2.6, 2.6]),
-                     np.full(3, 0.5), np.full(3, 2.0))
-GOAL = np.array([math.pi / 2, 0.0, 0.0])
-#: Where planar_clear's arm holds after its evasion, below the upper obstacle.
-HOLD = np.array([0.562, 0.111, -0.243])
-
-
-def _spheres(centres, radius=0.2, velocities=None, stamp=0.0):
-    c = np.atleast_2d(np.asarray(centres, float))
-    v = np.zeros_like(c) if velocities is None else np.atleast_2d(np.asarray(velocities, float))
-    return SphereSet(c, np.full(len(c), radius), v, np.arange(len(c)), stamp)
-
-
-FIG5 = _spheres([[0.9, 0.0, 1.0], [0.8, 0.0, -0.1]])  # upper (static), lower (risen)
-FAR = _spheres([[5.0, 0.0, 5.0]])
-
 
 @pytest.fixture(scope="module")
 def danger(arm):
@@ -64,33 +57,6 @@ def judge(arm):
     """An independent evaluation for the expected numbers."""
     plant, spheres = arm
     return DangerEvaluation(plant, spheres, TABLE1, CAP)
-
-
-def _dense_max_di(judge, trajectory, t_start, obstacles, step=1e-3):
-    worst = 0.0
-    t0, t1 = trajectory.start_time(), trajectory.end_time()
-    for t in np.r_[np.arange(t0, t1, step), t1]:
-        o = obstacles
-        if o.v_WC.any():
-            h = t_start + (t - t0) - o.stamp
-            o = o.moved(o.p_WC + h * o.v_WC, o.v_WC, t_start + (t - t0))
-        r = judge.evaluate(trajectory.value(t).ravel(), trajectory.EvalDerivative(t, 1).ravel(),
-                           o)
-        worst = max(worst, r.max_di)
-    return worst
-
-
-def _assert_within_limits(trajectory, limits, q_start, q_goal):
-    ts = np.linspace(trajectory.start_time(), trajectory.end_time(), 3001)
-    q = trajectory.vector_values(ts).T
-    v = trajectory.derivative(1).vector_values(ts).T
-    a = trajectory.derivative(2).vector_values(ts).T
-    assert (q >= limits.q_lower - 1e-9).all() and (q <= limits.q_upper + 1e-9).all()
-    assert (np.abs(v) <= limits.v_limit * (1 + 1e-6)).all()
-    assert (np.abs(a) <= limits.a_limit * (1 + 1e-6)).all()
-    np.testing.assert_allclose(q[0], q_start, atol=1e-9)
-    np.testing.assert_allclose(q[-1], q_goal, atol=1e-9)
-    np.testing.assert_allclose(v[[0, -1]], 0.0, atol=1e-9)
 
 
 # ---------------------------------------------------------------------------- path timing
@@ -107,7 +73,7 @@ def test_rest_to_rest_duration_by_hand():
 def test_rest_to_rest_path_stops_at_each_waypoint_and_stays_on_the_segments():
     W = np.array([[0.0, 0.0, 0.0], [0.5, -1.0, 0.2], [1.5, -0.2, 0.0]])
     traj = rest_to_rest_path(W, LIMITS)
-    _assert_within_limits(traj, LIMITS, W[0], W[-1])
+    assert_within_limits(traj, LIMITS, W[0], W[-1])
     knots = traj.get_segment_times()
     assert len(knots) == 3
     np.testing.assert_allclose(knots[1], 1.5 * 1.0 / 0.5)  # joint 2 moves 1 rad
@@ -123,7 +89,7 @@ def test_rest_to_rest_path_stops_at_each_waypoint_and_stays_on_the_segments():
 def test_smooth_path_does_not_stop_and_keeps_the_limits():
     W = np.array([[0.0, 0.0, 0.0], [0.5, -1.0, 0.2], [1.0, -1.2, 0.1], [1.5, -0.2, 0.0]])
     traj = smooth_path(W, LIMITS)
-    _assert_within_limits(traj, LIMITS, W[0], W[-1])
+    assert_within_limits(traj, LIMITS, W[0], W[-1])
     knots = traj.get_segment_times()
     for t, w in zip(knots, W, strict=True):
         np.testing.assert_allclose(traj.value(t).ravel(), w, atol=1e-9)
@@ -144,7 +110,7 @@ def test_joint_limits_are_checked():
 
 
 def test_obstacles_move_on_at_their_perceived_velocity():
-    o = _spheres([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]], velocities=[[0.5, 0.0, 0.0],
+    o = spheres([[1.0, 0.0, 0.0], [0.0, 2.0, 0.0]], velocities=[[0.5, 0.0, 0.0],
                                                                   [0.0, 0.0, -1.0]], stamp=2.0)
     later = predicted_obstacles(o, 3.5)
     np.testing.assert_allclose(later.p_WC, [[1.75, 0.0, 0.0], [0.0, 2.0, -1.5]])
@@ -154,7 +120,7 @@ def test_obstacles_move_on_at_their_perceived_velocity():
 
 
 def test_the_swept_set_covers_the_horizon_at_the_step():
-    o = _spheres([[1.0, 0.0, 0.0]], velocities=[[1.0, 0.0, 0.0]], stamp=0.0)
+    o = spheres([[1.0, 0.0, 0.0]], velocities=[[1.0, 0.0, 0.0]], stamp=0.0)
     swept = swept_obstacles(o, 1.0, 2.0, 0.25)
     np.testing.assert_allclose(np.sort(swept.p_WC[:, 0]), [2.0, 2.25, 2.5, 2.75, 3.0])
     assert (swept.obstacle_ids == 0).all()
@@ -174,7 +140,7 @@ def test_the_plan_limit_is_the_margin_or_the_start_danger(danger, judge):
 
 
 def test_a_segment_through_an_obstacle_is_unsafe(danger):
-    o = _spheres([[0.0, 0.0, 1.0]], radius=0.1)  # right above the shoulder
+    o = spheres([[0.0, 0.0, 1.0]], radius=0.1)  # right above the shoulder
     limit = 0.7 * TABLE1.threshold
     assert not danger.segment_is_safe(np.zeros(3), GOAL, LIMITS.v_limit, o, limit)
     assert danger.segment_is_safe(np.zeros(3), [-0.5, 0.0, 0.0], LIMITS.v_limit, o, limit)
@@ -183,7 +149,7 @@ def test_a_segment_through_an_obstacle_is_unsafe(danger):
 def test_trajectory_danger_is_the_dense_maximum(danger, judge):
     traj = rest_to_rest_path([np.zeros(3), GOAL], LIMITS)
     worst, at = danger.trajectory_max_di(traj, 0.0, FIG5, step=0.01)
-    expected = _dense_max_di(judge, traj, 0.0, FIG5, step=0.01)
+    expected = dense_max_di(judge, traj, 0.0, FIG5, step=0.01)
     assert worst == pytest.approx(expected, rel=1e-12)
     assert worst > TABLE1.threshold  # the straight way to the goal runs into the upper one
     assert 0.0 < at < traj.end_time()
@@ -204,8 +170,8 @@ def test_rrt_connect_finds_the_way_under_the_upper_obstacle(danger, judge):
     answer = RrtConnectPlanner(danger).plan(problem)
     assert answer.status == PlanStatus.OK, answer.reason
     traj = answer.trajectory
-    _assert_within_limits(traj, LIMITS, HOLD, GOAL)
-    worst = _dense_max_di(judge, traj, 4.0, FIG5)
+    assert_within_limits(traj, LIMITS, HOLD, GOAL)
+    worst = dense_max_di(judge, traj, 4.0, FIG5)
     limit = danger.limit(problem)
     assert worst <= limit + 1e-9 < TABLE1.threshold
     assert answer.di_limit == pytest.approx(limit)
@@ -225,7 +191,7 @@ def test_rrt_connect_is_deterministic_for_a_seed(danger):
 
 def test_no_safe_path_when_the_goal_itself_is_dangerous(danger):
     # an obstacle right where the upright arm's tip would be
-    o = _spheres([[0.0, 0.0, 1.3]], radius=0.15)
+    o = spheres([[0.0, 0.0, 1.3]], radius=0.15)
     answer = RrtConnectPlanner(danger, max_iterations=200).plan(
         PlanningProblem(np.zeros(3), GOAL, 0.0, o, LIMITS))
     assert answer.status == PlanStatus.NO_SAFE_PATH
@@ -237,19 +203,19 @@ def test_a_moving_obstacle_is_checked_where_it_will_be(danger, judge):
     """A person at (1.6, 0, 1.2) is no danger to the rising arm where they stand, but walking
     towards the shoulder at 0.25 m/s they meet its links: the check predicts them."""
     start = np.array([-0.3, 0.0, 0.0])
-    still = _spheres([[1.6, 0.0, 1.2]], radius=0.2)
-    walking = _spheres([[1.6, 0.0, 1.2]], radius=0.2, velocities=[[-0.25, 0.0, 0.0]])
+    still = spheres([[1.6, 0.0, 1.2]], radius=0.2)
+    walking = spheres([[1.6, 0.0, 1.2]], radius=0.2, velocities=[[-0.25, 0.0, 0.0]])
     traj = rest_to_rest_path([start, GOAL], LIMITS)
     assert danger.trajectory_max_di(traj, 0.0, still)[0] < 0.5 * 0.7 * TABLE1.threshold
     worst, at = danger.trajectory_max_di(traj, 0.0, walking, step=0.01)
-    assert worst == pytest.approx(_dense_max_di(judge, traj, 0.0, walking, step=0.01))
+    assert worst == pytest.approx(dense_max_di(judge, traj, 0.0, walking, step=0.01))
     assert worst > TABLE1.threshold and 2.5 < at < traj.end_time()
     # so the direct planner does not send that trajectory; whatever it sends is safe against
     # the walking person (here: the same line at half speed, after they have walked past)
     answer = DirectPlanner(danger).plan(PlanningProblem(start, GOAL, 0.0, walking, LIMITS))
     assert answer.status == PlanStatus.OK
     assert answer.trajectory.end_time() == pytest.approx(2.0 * traj.end_time())
-    assert _dense_max_di(judge, answer.trajectory, 0.0, walking) <= answer.di_limit + 1e-9
+    assert dense_max_di(judge, answer.trajectory, 0.0, walking) <= answer.di_limit + 1e-9
 
 
 def test_planner_parameters_are_checked(danger):

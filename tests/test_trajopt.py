@@ -9,39 +9,29 @@ millisecond, against the obstacles where they will be at that time.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import pytest
+from planning_cases import (
+    CAP,
+    FIG5,
+    GOAL,
+    HOLD,
+    LIMITS,
+    assert_within_limits,
+    dense_max_di,
+    spheres,
+)
 
 from drake_safety.core.danger import TABLE1, danger_index
-from drake_safety.core.spheres import SphereSet
 from drake_safety.danger_evaluation import DangerEvaluation
 from drake_safety.planning.problem import (
-    JointLimits,
     PathDanger,
     PlanningProblem,
     PlanStatus,
-    predicted_obstacles,
     rest_to_rest_duration,
 )
 from drake_safety.planning.trajopt import DangerClearance, TrajOptPlanner, passing_clearance
 
-CAP = 4.5
-LIMITS = JointLimits(np.array([-math.pi, -2.6, -2.6]), np.array([math.pi, 2.6, 2.6]),
-                     np.full(3, 0.5), np.full(3, 2.0))
-GOAL = np.array([math.pi / 2, 0.0, 0.0])
-#: Where planar_clear's arm holds after its evasion, below the upper obstacle.
-HOLD = np.array([0.562, 0.111, -0.243])
-
-
-def _spheres(centres, radius=0.2, velocities=None, stamp=0.0):
-    c = np.atleast_2d(np.asarray(centres, float))
-    v = np.zeros_like(c) if velocities is None else np.atleast_2d(np.asarray(velocities, float))
-    return SphereSet(c, np.full(len(c), radius), v, np.arange(len(c)), stamp)
-
-
-FIG5 = _spheres([[0.9, 0.0, 1.0], [0.8, 0.0, -0.1]])  # upper (static), lower (risen)
 FIG5_PROBLEM = PlanningProblem(HOLD, GOAL, 4.0, FIG5, LIMITS, seed=3)
 
 
@@ -61,31 +51,6 @@ def judge(arm):
 @pytest.fixture(scope="module")
 def fig5_answer(danger):
     return TrajOptPlanner(danger).plan(FIG5_PROBLEM)
-
-
-def _dense_max_di(judge, trajectory, t_start, obstacles, step=1e-3):
-    t0, t1 = trajectory.start_time(), trajectory.end_time()
-    worst = 0.0
-    for t in np.r_[np.arange(t0, t1, step), t1]:
-        report = judge.evaluate(trajectory.value(t).ravel(),
-                                trajectory.EvalDerivative(t, 1).ravel(),
-                                predicted_obstacles(obstacles, t_start + (t - t0)))
-        assert report.valid
-        worst = max(worst, report.max_di)
-    return worst
-
-
-def _assert_within_limits(trajectory, limits, q_start, q_goal):
-    ts = np.linspace(trajectory.start_time(), trajectory.end_time(), 3001)
-    q = trajectory.vector_values(ts).T
-    v = trajectory.derivative(1).vector_values(ts).T
-    a = trajectory.derivative(2).vector_values(ts).T
-    assert (q >= limits.q_lower - 1e-9).all() and (q <= limits.q_upper + 1e-9).all()
-    assert (np.abs(v) <= limits.v_limit * (1 + 1e-6)).all()
-    assert (np.abs(a) <= limits.a_limit * (1 + 1e-6)).all()
-    np.testing.assert_allclose(q[0], q_start, atol=1e-9)
-    np.testing.assert_allclose(q[-1], q_goal, atol=1e-9)
-    np.testing.assert_allclose(v[[0, -1]], 0.0, atol=1e-9)
 
 
 # ------------------------------------------------------------------ the danger-sized clearance
@@ -135,10 +100,10 @@ def test_trajopt_finds_a_safe_timed_path_in_the_fig5_situation(danger, judge, fi
     assert (answer.request_id, answer.planner, answer.reason) == (0, "trajopt", "")
     assert answer.planning_time_s > 0
     traj = answer.trajectory
-    _assert_within_limits(traj, LIMITS, HOLD, GOAL)
+    assert_within_limits(traj, LIMITS, HOLD, GOAL)
     limit = danger.limit(FIG5_PROBLEM)
     assert answer.di_limit == pytest.approx(limit)
-    assert _dense_max_di(judge, traj, FIG5_PROBLEM.t_start, FIG5) <= limit + 1e-9
+    assert dense_max_di(judge, traj, FIG5_PROBLEM.t_start, FIG5) <= limit + 1e-9
     assert answer.max_predicted_di <= limit
     # it leaves the straight line (which is unsafe) to pass the upper obstacle
     q = traj.vector_values(np.linspace(traj.start_time(), traj.end_time(), 200)).T
@@ -155,21 +120,21 @@ def test_trajopt_is_deterministic(danger, fig5_answer):
 
 
 def test_with_nothing_near_it_is_a_fast_rest_to_rest_move(danger, judge):
-    far = _spheres([[5.0, 0.0, 5.0]])
+    far = spheres([[5.0, 0.0, 5.0]])
     start = np.array([-0.3, 0.2, 0.1])
     problem = PlanningProblem(start, GOAL, 0.0, far, LIMITS)
     answer = TrajOptPlanner(danger).plan(problem)
     assert answer.status == PlanStatus.OK, answer.reason
-    _assert_within_limits(answer.trajectory, LIMITS, start, GOAL)
+    assert_within_limits(answer.trajectory, LIMITS, start, GOAL)
     # at least as fast as the cubic rest-to-rest move the other planners time it with
     assert answer.trajectory.end_time() <= rest_to_rest_duration(
         GOAL - start, LIMITS.v_limit, LIMITS.a_limit) + 1e-6
-    assert _dense_max_di(judge, answer.trajectory, 0.0, far) <= answer.di_limit
+    assert dense_max_di(judge, answer.trajectory, 0.0, far) <= answer.di_limit
 
 
 def test_no_safe_path_when_the_goal_itself_is_dangerous(danger):
     # an obstacle right where the upright arm's tip would be
-    o = _spheres([[0.0, 0.0, 1.3]], radius=0.15)
+    o = spheres([[0.0, 0.0, 1.3]], radius=0.15)
     answer = TrajOptPlanner(danger).plan(PlanningProblem(np.zeros(3), GOAL, 0.0, o, LIMITS))
     assert answer.status == PlanStatus.NO_SAFE_PATH
     assert answer.trajectory is None and "goal" in answer.reason
@@ -179,7 +144,7 @@ def test_no_safe_path_when_the_goal_itself_is_dangerous(danger):
 def test_no_safe_path_after_optimising_is_an_answer_too(danger):
     """A (slowly moving, so not refused up front) obstacle over the goal's tip: the optimiser
     runs, every solution fails the check, and the answer says why."""
-    o = _spheres([[0.0, 0.0, 1.3]], radius=0.15, velocities=[[1e-3, 0.0, 0.0]])
+    o = spheres([[0.0, 0.0, 1.3]], radius=0.15, velocities=[[1e-3, 0.0, 0.0]])
     planner = TrajOptPlanner(danger, rrt_options={"max_iterations": 200})
     answer = planner.plan(PlanningProblem(np.zeros(3), GOAL, 0.0, o, LIMITS))
     assert answer.status == PlanStatus.NO_SAFE_PATH
