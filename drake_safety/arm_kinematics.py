@@ -14,7 +14,13 @@ Arms with other joints (ball, universal, planar, a floating base...) are refused
 from __future__ import annotations
 
 import numpy as np
-from pydrake.multibody.tree import JointIndex, PrismaticJoint, RevoluteJoint, WeldJoint
+from pydrake.multibody.tree import (
+    BodyIndex,
+    JointIndex,
+    PrismaticJoint,
+    RevoluteJoint,
+    WeldJoint,
+)
 
 from drake_safety.core import chain
 
@@ -53,7 +59,12 @@ class ArmKinematics:
         inboard = {}
         for i in range(plant.num_joints()):
             joint = plant.get_joint(JointIndex(i))
-            inboard[int(joint.child_body().index())] = joint
+            child = int(joint.child_body().index())
+            if child in inboard:
+                raise UnsupportedArmError(
+                    f"body {joint.child_body().name()!r} is the child of two joints (a "
+                    "reversed joint or a kinematic loop)")
+            inboard[child] = joint
         world = int(plant.world_body().index())
         order = []  # body indices, parents first
 
@@ -63,12 +74,14 @@ class ArmKinematics:
             joint = inboard.get(body_index)
             if joint is None:
                 raise UnsupportedArmError(
-                    f"body {plant.get_body(body_index).name()!r} has no inboard joint "
+                    f"body {plant.get_body(BodyIndex(body_index)).name()!r} has no inboard joint "
                     "(a free body)")
             visit(int(joint.parent_body().index()))
             order.append(body_index)
 
         for b in bodies:
+            if int(b.index()) == world:
+                raise UnsupportedArmError("the world body carries no robot spheres")
             visit(int(b.index()))
         link = {b: k for k, b in enumerate(order)}
         n = len(order)

@@ -332,7 +332,9 @@ def MakeReplanner(scenario: Scenario, evaluation: DangerEvaluation, task_traject
     velocity limits) and ``replanner.acceleration_limit_rad_s2``."""
     rp = scenario.replanner
     q_lower, q_upper, v_limit = limits
-    speed = np.minimum(scenario.task.replan_speed_rad_s, v_limit)
+    # the safety planner clamps commanded speeds to the scaled limits: plans stay inside them
+    speed = np.minimum(scenario.task.replan_speed_rad_s,
+                       v_limit * scenario.safety.velocity_limit_scale)
     plan_limits = PlanningJointLimits(q_lower, q_upper, speed,
                                       np.full(len(speed), rp.acceleration_limit_rad_s2))
     danger = PathDanger(evaluation, scenario.safety.threshold, rp.danger_margin,
@@ -341,5 +343,6 @@ def MakeReplanner(scenario: Scenario, evaluation: DangerEvaluation, task_traject
     if isinstance(planner, RrtConnectPlanner):
         planner.max_iterations = rp.max_iterations
     return Replanner(planner, scenario.task.waypoints[-1], plan_limits, task_trajectory,
-                     latency=rp.latency_s, poll_period=rp.poll_period_s, seed=rp.seed)
+                     latency=rp.latency_s, poll_period=rp.poll_period_s, seed=rp.seed,
+                     control_period=scenario.simulation.control_period)
 

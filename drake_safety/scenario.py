@@ -576,6 +576,11 @@ def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | N
     _require(r.backoff_initial_s <= r.backoff_cap_s, where, "replanner.backoff_cap_s",
              f"must be >= replanner.backoff_initial_s ({r.backoff_initial_s})")
     _require(r.max_iterations > 0, where, "replanner.max_iterations", "must be > 0")
+    _require(r.latency_s + r.poll_period_s + s.simulation.control_period < r.timeout_s, where,
+             "replanner.timeout_s",
+             f"must exceed replanner.latency_s + replanner.poll_period_s + the control period "
+             f"({r.latency_s + r.poll_period_s + s.simulation.control_period:g} s), or every "
+             "answer would come too late and the arm would hold for good")
     _require(r.seed >= 0, where, "replanner.seed", "must be >= 0")
     try:
         region_weight_table(sf.region_weights)

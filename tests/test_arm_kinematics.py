@@ -150,6 +150,21 @@ def test_joints_it_does_not_model_are_refused(extra):
         ArmKinematics.FromPlant(plant, [body])
 
 
+def test_a_reversed_joint_and_the_world_body_are_refused():
+    """A body that is the child of two joints (a joint written from the outboard body) and the
+    world body are refused with UnsupportedArmError, so DangerEvaluation falls back."""
+    plant = MultibodyPlant(0.0)
+    a, b = (plant.AddRigidBody(name, _inertia()) for name in ("a", "b"))
+    plant.AddJoint(RevoluteJoint("j_a", plant.world_frame(), a.body_frame(), [0.0, 0.0, 1.0]))
+    plant.AddJoint(RevoluteJoint("j_ba", b.body_frame(), a.body_frame(), [0.0, 1.0, 0.0]))
+    plant.Finalize()
+    with pytest.raises(UnsupportedArmError):
+        ArmKinematics.FromPlant(plant, [b])
+    tree = _tree_plant()
+    with pytest.raises(UnsupportedArmError, match="world"):
+        ArmKinematics.FromPlant(tree, [tree.world_body()])
+
+
 def test_danger_evaluation_is_the_same_with_drakes_per_body_calls():
     """The compiled path and Drake's per-body path give the same reports (to rounding)."""
     plant = _load(url="package://drake_safety/crs_a460.sdf", weld="base")

@@ -288,10 +288,14 @@ def test_an_adopted_plan_starts_with_both_clocks_cleared():
     assert new.stuck_timer == 0.0
 
 
-def test_ok_answer_is_taken_when_it_comes_even_if_the_arm_moves():
-    new, action = step(waiting(request_id=3), moving(2.5, answer=ok(3)), P)
-    assert action == Action.ADOPT_PLAN
-    assert new.mode == Mode.NOMINAL
+def test_motion_while_waiting_cancels_the_request_even_with_an_ok_answer():
+    """The plan starts where the arm stood when it asked: once the arm moves, that start is
+    stale, so the request is dropped (no counter changes) and a later calm asks again."""
+    state = waiting(request_id=3)
+    new, action = step(state, moving(2.5, answer=ok(3)), P)
+    assert action == Action.EVADE
+    assert new.mode == state.mode and new.pending is None
+    assert new.counters == state.counters and new.plan_id == state.plan_id
 
 
 def test_no_safe_path_answer_holds_with_the_initial_backoff():

@@ -29,7 +29,7 @@ from pydrake.trajectories import PiecewisePolynomial
 
 from drake_safety.core.danger import TABLE1
 from drake_safety.danger_evaluation import DangerEvaluation
-from drake_safety.planning.planners import DirectPlanner, RrtConnectPlanner
+from drake_safety.planning.planners import DirectPlanner, RrtConnectPlanner, finish_path
 from drake_safety.planning.problem import (
     JointLimits,
     PathDanger,
@@ -42,6 +42,7 @@ from drake_safety.planning.problem import (
     rest_to_rest_path,
     smooth_path,
     swept_obstacles,
+    within_joint_limits,
 )
 from drake_safety.systems.replanner import NoRequest, Replanner
 
@@ -275,7 +276,8 @@ def test_an_answer_comes_after_the_modelled_latency_and_each_id_is_planned_once(
     answer = system.answer_output.Eval(context)
     assert (answer.request_id, answer.status) == (1, PlanStatus.OK)
     problem = planner.problems[0]
-    assert problem.t_start == pytest.approx(0.3)  # request time + latency
+    # adopted one control tick after its release at the first poll >= request + latency
+    assert problem.t_start == pytest.approx(0.3 + 1e-3)
     np.testing.assert_array_equal(problem.q_start, HOLD)
     np.testing.assert_array_equal(problem.q_goal, GOAL)
     assert problem.seed == 5 * 1_000_003 + 1
@@ -284,6 +286,50 @@ def test_an_answer_comes_after_the_modelled_latency_and_each_id_is_planned_once(
     (record,) = system.records(context)
     assert record.request.request_id == record.answer.request_id == 1
     assert record.answer.planning_time_s > 0
+
+
+def test_the_plan_starts_when_it_is_adopted_not_when_the_latency_ends(danger):
+    """Request at 0.103 s, latency 0.2 s, polls every 10 ms: released at 0.31 s, adopted at
+    the control tick after (0.311 s), which is when the obstacles are predicted for."""
+    system, simulator, context, planner = _replanner(danger, latency=0.2)
+    system.request_input.FixValue(context, _request(1, 0.103))
+    simulator.AdvanceTo(0.305)
+    assert system.answer_output.Eval(context).request_id == 0
+    simulator.AdvanceTo(0.315)
+    assert system.answer_output.Eval(context).request_id == 1
+    assert system.release_time(_request(1, 0.103)) == pytest.approx(0.31)
+    assert planner.problems[0].t_start == pytest.approx(0.311)
+
+
+class FailingPlanner:
+    def plan(self, problem):
+        raise RuntimeError("solver crashed")
+
+
+def test_a_planner_that_raises_answers_no_safe_path(danger):
+    initial = PiecewisePolynomial.CubicHermite([0.0, 4.0], np.c_[np.zeros(3), GOAL],
+                                               np.zeros((3, 2)))
+    system = Replanner(FailingPlanner(), GOAL, LIMITS, initial, latency=0.0)
+    simulator = Simulator(system)
+    context = simulator.get_mutable_context()
+    system.request_input.FixValue(context, _request(1, 0.0))
+    simulator.AdvanceTo(0.02)  # the simulation goes on
+    answer = system.answer_output.Eval(context)
+    assert (answer.request_id, answer.status) == (1, PlanStatus.NO_SAFE_PATH)
+    assert "solver crashed" in answer.reason
+
+
+def test_a_spline_past_a_joint_limit_is_not_sent(danger):
+    """Through waypoints that touch a joint limit the C2 spline overshoots it between them;
+    finish_path drops it for the rest-to-rest segments, which stay inside the box."""
+    limits = JointLimits(np.full(3, -1.0), np.full(3, 1.0), np.full(3, 0.5), np.full(3, 2.0))
+    W = np.array([[1.0, 0.0, 0.0], [1.0, 0.6, 0.0], [0.2, 0.8, 0.0]])
+    assert not within_joint_limits(smooth_path(W, limits), limits)
+    problem = PlanningProblem(W[0], W[-1], 0.0, FAR, limits)
+    answer = finish_path("test", W, problem, danger, 0.21, 0.0)
+    assert answer.status == PlanStatus.OK
+    assert within_joint_limits(answer.trajectory, limits, step=1e-3)
+    assert answer.trajectory.get_number_of_segments() == 2  # the rest-to-rest one
 
 
 def test_no_safe_path_is_an_answer_too(danger):

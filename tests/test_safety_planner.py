@@ -845,10 +845,12 @@ def test_no_safe_path_holds_and_backs_off(arm):
     assert rig.mode == Mode.HOLDING and rig.status("replans_rejected") == 1
 
 
-@pytest.mark.parametrize("bad", ["missing", "two_joints", "nan"])
+@pytest.mark.parametrize("bad", ["missing", "two_joints", "nan", "elsewhere", "moving",
+                                 "endless"])
 def test_an_ok_answer_that_cannot_be_executed_is_refused(arm, bad):
-    """An OK answer without a usable trajectory (none, the wrong number of joints, NaN) is
-    taken as "no safe path": the arm holds and retries, the tick never raises."""
+    """An OK answer without a usable trajectory (none, the wrong number of joints, NaN, not
+    starting at rest where the arm holds, endless) is taken as "no safe path": the arm holds
+    and retries, the tick never raises."""
     rig = _evade_from_the_plan(arm)
     _request_after_hold(rig)
     q0 = SAFE_AT_REST[:3]
@@ -857,8 +859,17 @@ def test_an_ok_answer_that_cannot_be_executed_is_refused(arm, bad):
     elif bad == "two_joints":
         trajectory = PiecewisePolynomial.CubicHermite([0.0, 0.1], np.c_[q0[:2], q0[:2]],
                                                       np.zeros((2, 2)))
-    else:
+    elif bad == "nan":
         trajectory = PiecewisePolynomial.CubicHermite([0.0, 0.1], np.c_[q0, q0 * np.nan],
+                                                      np.zeros((3, 2)))
+    elif bad == "elsewhere":  # starts 0.05 rad from where the arm holds
+        trajectory = PiecewisePolynomial.CubicHermite([0.0, 0.1], np.c_[q0 + 0.05, q0],
+                                                      np.zeros((3, 2)))
+    elif bad == "moving":  # starts where it holds, but at 0.5 rad/s
+        trajectory = PiecewisePolynomial.CubicHermite([0.0, 0.1], np.c_[q0, q0 + 0.05],
+                                                      np.c_[np.full(3, 0.5), np.zeros(3)])
+    else:  # far longer than any plan may be
+        trajectory = PiecewisePolynomial.CubicHermite([0.0, 1e6], np.c_[q0, q0],
                                                       np.zeros((3, 2)))
     rig.set(answer=PlanAnswer(1, PlanStatus.OK, trajectory))
     rig.tick()

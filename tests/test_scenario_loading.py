@@ -65,6 +65,7 @@ def test_overrides_apply_with_yaml_values():
     ("replanner: {danger_margin: 1.5}", "replanner.danger_margin"),
     ("replanner: {backoff_initial_s: 5.0, backoff_cap_s: 1.0}", "replanner.backoff_cap_s"),
     ("replanner: {max_iterations: 0}", "replanner.max_iterations"),
+    ("replanner: {latency_s: 1.0, timeout_s: 1.0}", "replanner.timeout_s"),
     ("safety: {enabled: 1}", "safety.enabled"),
     ("safety: {activation: 0.5}", "safety.activation"),
     ("safety: {blocked_time_s: 0}", "safety.blocked_time_s"),

@@ -72,9 +72,9 @@ def test_return_completes_after_three_visits(runs):
 
 @pytest.mark.parametrize("name", ["planar_clear", "planar_return"])
 def test_every_executed_plan_was_safe_against_what_it_was_planned_for(runs, name):
-    """Each plan the arm executed, sampled every millisecond by an independent evaluation
-    against the obstacles of its request (moved on at their perceived velocity), keeps DI
-    below the plan limit and so below DI_t."""
+    """Each plan the arm executed, sampled every millisecond from the tick it was adopted at
+    (read from the log), by an independent evaluation against the obstacles of its request
+    moved on at their perceived velocity, keeps DI below the plan limit and so below DI_t."""
     from drake_safety.planning.problem import PlanStatus
 
     r = runs(name)
@@ -85,12 +85,16 @@ def test_every_executed_plan_was_safe_against_what_it_was_planned_for(runs, name
                              sf.danger_params(), sf.effective_mass_cap_kg)
     executed = [rec for rec in r.planning_records if rec.answer.status == PlanStatus.OK]
     assert len(executed) == r.summary["replans_executed"] >= 1
-    latency = r.scenario.replanner.latency_s
+    t, plan_id = r.log["t"], r.log["plan_id"][:, 0]
+    dt = r.scenario.simulation.control_period
     for rec in executed:
         traj, o = rec.answer.trajectory, rec.request.obstacles
+        # row k of the log holds tick k-1's result: the plan was adopted at t[k] - dt
+        t_adopt = t[np.flatnonzero(plan_id == rec.request.request_id)[0]] - dt
+        assert t_adopt > rec.request.time + r.scenario.replanner.latency_s - 1e-9
         worst = 0.0
         for tau in np.r_[np.arange(0.0, traj.end_time(), 1e-3), traj.end_time()]:
-            h = rec.request.time + latency + tau - o.stamp
+            h = t_adopt + tau - o.stamp
             moved = o.moved(o.p_WC + h * o.v_WC, o.v_WC, o.stamp + h)
             worst = max(worst, judge.evaluate(traj.value(tau).ravel(),
                                               traj.EvalDerivative(tau, 1).ravel(),

@@ -17,7 +17,8 @@ Modes (section II.C of the paper, DESIGN.md):
   OK => ``ADOPT_PLAN`` and NOMINAL; "no safe path", "timed out" (from the planner, or no
   answer by the deadline) => HOLDING with ``goal_unreachable`` and a back-off before the next
   request (``backoff_initial`` doubling to ``backoff_cap``; reset by an executed plan). Danger
-  while waiting cancels the request (the arm evades; a later calm asks again).
+  or motion while waiting (no longer calm) cancels the request: the arm evades, and a later
+  calm asks again from where it then stands.
 * HOLDING: the same as EVASIVE (the arm still evades), with the goal reported unreachable.
   Entered after a refused or late plan, or when the arm has been at rest for ``blocked_time``
   with DI still above DI_t: the safety trajectory found the "safest" stable place but cannot
@@ -196,7 +197,7 @@ def _evasive(state: ModeState, tick: Tick, p: ModeParams) -> tuple[ModeState, Ac
     danger = tick.acting_di > p.threshold
     if state.pending is not None:
         answer = tick.answer
-        if danger:  # danger again while waiting: evade, ask again once calm
+        if danger or not tick.at_rest:  # no longer calm: the plan's start would be stale
             return dataclasses.replace(state, pending=None), Action.EVADE
         if t > state.pending.deadline + 1e-9:  # too late, even if an answer came now
             return _refused(state, t, p, replans_timed_out=1), Action.EVADE

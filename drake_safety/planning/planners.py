@@ -34,6 +34,7 @@ from drake_safety.planning.problem import (
     rest_to_rest_path,
     smooth_path,
     swept_obstacles,
+    within_joint_limits,
 )
 
 #: Time scales tried by ``finish_path`` (1 = at the limits, 2 = half speed).
@@ -43,11 +44,13 @@ TIME_SCALES = (1.0, 2.0)
 def finish_path(name: str, waypoints, problem: PlanningProblem, danger: PathDanger,
                 limit: float, started: float) -> PlanAnswer:
     """Time ``waypoints`` and check the trajectory densely (see the module docstring)."""
-    worst = np.inf
+    worst, tau = np.inf, 0.0
     candidates = [smooth_path(waypoints, problem.limits)] if len(waypoints) > 2 else []
     candidates += [rest_to_rest_path(waypoints, problem.limits, time_scale=scale)
                    for scale in TIME_SCALES]
     for trajectory in candidates:
+        if not within_joint_limits(trajectory, problem.limits):
+            continue  # the spline overshoots a joint limit between waypoints
         worst, tau = danger.trajectory_max_di(trajectory, problem.t_start, problem.obstacles,
                                               stop_above=limit)
         if worst <= limit:

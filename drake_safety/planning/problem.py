@@ -184,6 +184,16 @@ def smooth_path(waypoints, limits: JointLimits, samples_per_segment: int = 40
     return PiecewisePolynomial.CubicWithContinuousSecondDerivatives(times, Q.T, zero, zero)
 
 
+def within_joint_limits(trajectory: PiecewisePolynomial, limits: JointLimits,
+                        step: float = 0.005) -> bool:
+    """Every joint inside [q_lower, q_upper] (1e-9 rad slack) at every ``step`` of the
+    trajectory and at its end (a spline through waypoints can overshoot a limit between them;
+    rest-to-rest segments between waypoints inside the box cannot)."""
+    t0, t1 = trajectory.start_time(), trajectory.end_time()
+    q = trajectory.vector_values(np.r_[np.arange(t0, t1, step), t1]).T
+    return bool(((q >= limits.q_lower - 1e-9) & (q <= limits.q_upper + 1e-9)).all())
+
+
 def predicted_obstacles(obstacles: SphereSet, t: float) -> SphereSet:
     """The obstacles moved on from their stamp to time t at their perceived velocity."""
     h = t - obstacles.stamp
@@ -277,8 +287,8 @@ class PathDanger:
             q = trajectory.value(t).ravel()
             v = trajectory.EvalDerivative(t, 1).ravel()
             di = self.di(q, v, predicted_obstacles(obstacles, t_start + tau))
-            if di > worst:
-                worst, at = di, float(tau)
+            if not di <= worst:  # NaN counts as the worst
+                worst, at = (di if di == di else np.inf), float(tau)
                 if worst > stop_above:
                     break
         return worst, at

@@ -10,14 +10,17 @@ at the control rate). A new request is planned at once (the wall-clock planning 
 and kept in ``records``), and its answer is published ``latency`` seconds of *simulated* time
 after the request (the first poll at or after it): the planning latency is a modelled constant,
 so a run is deterministic whatever the machine's speed. The arm holds at rest meanwhile (the
-safety planner keeps evading). A latency past the request's deadline gives TIMED_OUT (the safety
-planner also times out on its own at the deadline). The plan starts when the safety planner
-adopts it; the planner predicts the obstacles at ``request time + latency``.
+safety planner keeps evading). The plan starts when the safety planner adopts it, one control
+tick after its release (``release_time``), and the planner predicts the obstacles for exactly
+that start. An answer that would be adopted after the request's deadline is TIMED_OUT (the
+safety planner also times out on its own at the deadline). A planner that raises answers "no
+safe path" with the error as the reason: the simulation goes on, the arm holds and retries.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -75,14 +78,18 @@ class Replanner(LeafSystem):
 
     def __init__(self, planner, goal, limits: JointLimits,
                  initial_trajectory: PiecewisePolynomial, *, latency: float = 0.2,
-                 poll_period: float = 0.01, seed: int = 0):
+                 poll_period: float = 0.01, seed: int = 0, control_period: float = 1e-3):
         super().__init__()
         goal = np.asarray(goal, float)
         n = goal.shape[0]
         if limits.q_lower.shape != (n,):
             raise ValueError(f"Replanner limits must have {n} joints")
-        if not (np.isfinite(latency) and latency >= 0 and poll_period > 0):
-            raise ValueError("Replanner latency must be >= 0 and poll_period > 0")
+        if not (np.isfinite(latency) and latency >= 0 and poll_period > 0
+                and control_period > 0):
+            raise ValueError("Replanner latency must be >= 0, poll_period and control_period "
+                             "> 0")
+        self._poll_period = float(poll_period)
+        self._control_period = float(control_period)
         self._planner = planner
         self._goal = goal
         self._limits = limits
@@ -108,17 +115,31 @@ class Replanner(LeafSystem):
         """Every request answered so far with its answer (and wall-clock planning time)."""
         return context.get_abstract_state(self._state_index).get_value().records
 
+    def release_time(self, request: ReplanRequest) -> float:
+        """When the answer to ``request`` is published: the first poll at or after the request
+        time plus the modelled latency."""
+        k = np.ceil((request.time + self._latency) / self._poll_period - 1e-6)
+        return float(k * self._poll_period)
+
     def problem_for(self, request: ReplanRequest) -> PlanningProblem:
-        """The planning problem of ``request``: from its start to the goal, starting after the
-        modelled latency, seeded by the base seed and the request id."""
+        """The planning problem of ``request``: from its start to the goal, starting when the
+        safety planner adopts the answer (the control tick after its release: updates at one
+        time are simultaneous in Drake), seeded by the base seed and the request id."""
         return PlanningProblem(np.asarray(request.q_start, float), self._goal,
-                               request.time + self._latency, request.obstacles,
-                               self._limits, seed=self._seed * 1_000_003 + request.request_id)
+                               self.release_time(request) + self._control_period,
+                               request.obstacles, self._limits,
+                               seed=self._seed * 1_000_003 + request.request_id)
 
     def answer_for(self, request: ReplanRequest) -> PlanAnswer:
         """Plan ``request`` now (what ``_poll`` does with a new request)."""
-        answer = self._planner.plan(self.problem_for(request))
-        if request.time + self._latency > request.deadline + 1e-9:
+        started = time.perf_counter()
+        try:
+            answer = self._planner.plan(self.problem_for(request))
+        except Exception as e:  # a planner's bug must not stop the simulation: no path
+            answer = PlanAnswer(request.request_id, PlanStatus.NO_SAFE_PATH, None,
+                                f"the planner failed: {type(e).__name__}: {e}",
+                                time.perf_counter() - started, type(self._planner).__name__)
+        if self.release_time(request) + self._control_period > request.deadline + 1e-9:
             answer = dataclasses.replace(
                 answer, status=PlanStatus.TIMED_OUT, trajectory=None,
                 reason=f"modelled latency {self._latency:g} s exceeds the deadline "
@@ -132,7 +153,7 @@ class Replanner(LeafSystem):
         request: ReplanRequest = self.request_input.Eval(context)
         if request.request_id > answered:
             answer = self.answer_for(request)
-            queued += ((request.time + self._latency, answer),)
+            queued += ((self.release_time(request), answer),)
             records += (PlanRecord(request, answer),)
             answered = request.request_id
         due = [a for release, a in queued if release <= t + 1e-9]

@@ -66,6 +66,11 @@ STATUS_FIELDS = (
 _STATUS = {name: k for k, name in enumerate(STATUS_FIELDS)}
 #: min distance reported with no critical point [m].
 NO_DISTANCE_M = 1e3
+#: An answered plan must start within this of the commanded configuration [rad] (the arm
+#: holds at rest while it waits: it moves far less) ...
+PLAN_START_TOLERANCE_RAD = 0.01
+#: ... and last at most this long [s] (the table is sampled at the control period).
+MAX_PLAN_S = 600.0
 _NO_DI = np.zeros(0)
 _STOPPED = ("controlled stop: no danger evaluated to act on",)
 _NO_ID = np.zeros(0, np.int64)
@@ -240,16 +245,23 @@ class SafetyPlanner(LeafSystem):
         self._summary(None, x[o[6]:o[7]])
         state.get_mutable_discrete_state(self._x_index).SetFromVector(x)
 
-    def _checked(self, answer: PlanAnswer | None, t: float):
+    def _checked(self, answer: PlanAnswer | None, t: float, q_c):
         """(answer, ActivePlan or None): an OK answer's trajectory sampled for adoption; an OK
-        answer that cannot be executed (no trajectory, the wrong number of joints, NaN) is
-        treated as "no safe path"."""
+        answer that cannot be executed (no trajectory, the wrong number of joints, longer than
+        MAX_PLAN_S, not starting at rest where the arm holds, NaN) is treated as "no safe
+        path"."""
         if answer is None or answer.status != PlanStatus.OK:
             return answer, None
         problem = None
         trajectory = answer.trajectory
         if trajectory is None or trajectory.rows() != self._n or trajectory.cols() != 1:
             problem = "the plan's trajectory is missing or has the wrong size"
+        elif not trajectory.end_time() - trajectory.start_time() <= MAX_PLAN_S:
+            problem = f"the plan is longer than {MAX_PLAN_S:g} s"
+        elif not (np.abs(trajectory.value(trajectory.start_time()).ravel() - q_c).max()
+                  <= PLAN_START_TOLERANCE_RAD and np.abs(trajectory.EvalDerivative(
+                      trajectory.start_time(), 1)).max() <= self._rest_speed):
+            problem = "the plan does not start at rest where the arm holds"
         else:
             plan = ActivePlan.sample(trajectory, answer.request_id, t, self._dt)
             if np.isfinite(plan.table).all():
@@ -337,7 +349,7 @@ class SafetyPlanner(LeafSystem):
             if modes.pending is not None:
                 answer = self.answer_input.Eval(context)
                 if answer.request_id == modes.pending.request_id:
-                    answer, adopted = self._checked(answer, t)
+                    answer, adopted = self._checked(answer, t, q_c)
             speed_c = float(np.abs(v_c).max()) if n else 0.0
             at_rest = (finite_m and speed_c < self._rest_speed
                        and float(np.abs(x_m[n:]).max()) < self._rest_speed)
@@ -383,8 +395,9 @@ class SafetyPlanner(LeafSystem):
         self._summary(planned, x[o[6]:o[7]])
         if not np.isfinite(x).all():  # defensive, unreachable by design: never emit NaN
             previous = context.get_discrete_state(self._x_index).value()
-            x = np.where(np.isfinite(x), x, np.nan_to_num(previous))
-            x[n:3 * n] = np.nan_to_num(x[n:3 * n])
+            bad = ~np.isfinite(x)
+            x = np.where(bad, np.nan_to_num(previous), x)
+            x[n:3 * n][bad[n:3 * n]] = 0.0  # hold still where a speed or force is not finite
         state.get_mutable_discrete_state(self._x_index).SetFromVector(x)
         if acted is None:  # a controlled stop: no danger was evaluated to act on
             acted = DangerReport.empty(n, t, self._evaluation.link_names, _STOPPED)
