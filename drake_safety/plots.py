@@ -8,6 +8,7 @@ import numpy as np
 
 from drake_safety.bodies.body_regions import region_name
 from drake_safety.planning.mode_machine import Mode
+from drake_safety.systems.safety_planner import STATUS_FIELDS
 
 #: The PNG files WriteRunPlots writes.
 PLOT_FILES = ("joints.png", "distance.png", "danger_index.png", "tool.png", "mode.png")
@@ -88,9 +89,23 @@ def WriteRunPlots(result, out_dir) -> list[pathlib.Path]:
            "position [m]")
     save(fig, "tool.png")
 
-    fig, ax = plt.subplots(figsize=(8, 2.5))
+    fig, ax = plt.subplots(figsize=(8, 2.8))
     ax.step(t, log["mode"][:, 0], where="post")
     ax.set_yticks([m.value for m in Mode], [m.name.lower() for m in Mode])
-    finish(ax, "safety mode", legend=False)
+    # the replan protocol: when a request went out and how it was answered
+    status = log["status"]
+    marks = (("replan_requests", "0.5", "replan requested"),
+             ("replans_executed", "tab:green", "plan executed"),
+             ("replans_rejected", "tab:red", "no safe path"),
+             ("replans_timed_out", "tab:orange", "timed out"))
+    shown = False
+    for field, colour, label in marks:
+        column = status[:, STATUS_FIELDS.index(field)]
+        ticks = np.flatnonzero(np.diff(column) > 0) + 1
+        for k, i in enumerate(ticks):
+            ax.axvline(t[i], color=colour, lw=1.0, ls="--" if field == "replan_requests"
+                       else "-", alpha=0.8, label=label if k == 0 else None)
+            shown = True
+    finish(ax, "safety mode and replanning", legend=shown)
     save(fig, "mode.png")
     return paths
