@@ -145,6 +145,8 @@ class SpherePerception(LeafSystem):
     def in_dropout(self, t: float) -> bool:
         """Whether t lies in a dropout window [start, end)."""
         d = self._dropouts
+        if not len(d):
+            return False
         return bool(((t >= d[:, 0] - TIME_TOLERANCE_S) & (t < d[:, 1] - TIME_TOLERANCE_S)).any())
 
     def get_state(self, context) -> PerceptionState:
@@ -188,9 +190,11 @@ class SpherePerception(LeafSystem):
 
     def _delivered_index(self, samples: tuple[SphereSet, ...], now: float) -> int:
         """Index of the newest sample old enough to be delivered at ``now``, or -1."""
-        stamps = np.fromiter((s.stamp for s in samples), float, len(samples))
         cutoff = now - self._config.latency_s + TIME_TOLERANCE_S
-        return int(np.searchsorted(stamps, cutoff, side="right")) - 1
+        for i in range(len(samples) - 1, -1, -1):  # newest first: few samples are kept
+            if samples[i].stamp <= cutoff:
+                return i
+        return -1
 
     def _sample(self, context, state):
         t = context.get_time()
