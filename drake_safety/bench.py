@@ -52,6 +52,7 @@ import numpy as np
 
 from drake_safety.core.danger import TABLE1, danger_index
 from drake_safety.core.spheres import SphereSet, find_critical_points, find_critical_points_numpy
+from drake_safety.planning.task_plan import TaskTrajectory
 
 #: The subsystems whose work is "the safety tick" (those present in the diagram are summed).
 SAFETY_SYSTEMS = ("safety_planner",)
@@ -417,7 +418,7 @@ def _fallback_safety_tick(scenario, duration, station, wall) -> dict:
     evaluation = DangerEvaluation(plant, LoadRobotSpheres(scenario.robot.spheres_url),
                                   scenario.safety.danger_params(),
                                   scenario.safety.effective_mass_cap_kg, model_instance=arm)
-    traj = _nominal_trajectory(scenario)
+    traj = TaskTrajectory(scenario.task.times, scenario.task.waypoints)
     dtraj = traj.derivative(1)
     ctx = station.CreateDefaultContext()
     port = station.GetOutputPort("true_spheres")
@@ -444,21 +445,6 @@ def _fallback_safety_tick(scenario, duration, station, wall) -> dict:
 
 
 # --------------------------------------------------------------------------- closed loop
-
-
-def _nominal_trajectory(scenario):
-    """A PiecewisePolynomial through the task waypoints with zero end velocities (as the task
-    planner's initial plan)."""
-    from pydrake.trajectories import PiecewisePolynomial
-
-    times = np.asarray(scenario.task.times, float)
-    Q = np.asarray(scenario.task.waypoints, float).T
-    if Q.shape[1] == 1:
-        return PiecewisePolynomial.ZeroOrderHold([times[0], times[0] + 1.0], np.hstack([Q, Q]))
-    if Q.shape[1] == 2:
-        return PiecewisePolynomial.CubicHermite(times, Q, np.zeros_like(Q))
-    zero = np.zeros(Q.shape[0])
-    return PiecewisePolynomial.CubicWithContinuousSecondDerivatives(times, Q, zero, zero)
 
 
 def _pid_gains(station, scenario):
@@ -491,7 +477,8 @@ def _bare_loop(scenario, gains, duration: float) -> tuple[float, str]:
     n = plant.num_velocities(arm)
     kp, ki, kd = gains
     pid = builder.AddSystem(PidController(kp, ki, kd))
-    source = builder.AddSystem(TrajectorySource(_nominal_trajectory(scenario), 1, True))
+    task = TaskTrajectory(scenario.task.times, scenario.task.waypoints)
+    source = builder.AddSystem(TrajectorySource(task, 1, True))
     state = plant.get_state_output_port(arm)
     builder.Connect(state, pid.get_input_port_estimated_state())
     builder.Connect(source.get_output_port(), pid.get_input_port_desired_state())

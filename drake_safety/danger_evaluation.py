@@ -116,6 +116,33 @@ class DangerReport:
                             np.zeros((0, num_velocities)), tuple(link_names), tuple(problems))
 
 
+#: The min distance a danger summary reports with no critical point [m].
+NO_DISTANCE_M = 1e3
+_NO_DI = np.zeros(0)
+_NO_ID = np.zeros(0, np.int64)
+
+
+def WriteDangerSummary(report: DangerReport | None, out: np.ndarray) -> None:
+    """The danger summary of ``report`` written into ``out`` (2 + 2K; kernels.danger_summary):
+    [max DI, min distance (NO_DISTANCE_M with none), DI per obstacle id 0..K-1 (its worst
+    critical point), the body region of that point (-1 while its DI is 0)]. None or a report
+    without rows (invalid, or nothing within D_max): no critical point."""
+    if report is None or not len(report):
+        kernels.danger_summary(_NO_DI, _NO_ID, _NO_ID, NO_DISTANCE_M, out)
+    else:
+        kernels.danger_summary(np.ascontiguousarray(report.di), report.obstacle,
+                               report.region, float(report.distance.min()), out)
+
+
+def SplitDangerSummary(summary) -> dict:
+    """A danger summary (or a (T, 2 + 2K) log of them) by piece: max_danger_index,
+    min_distance, obstacle_danger_index, obstacle_region."""
+    s = np.asarray(summary, float)
+    k = (s.shape[-1] - 2) // 2
+    return {"max_danger_index": s[..., 0:1], "min_distance": s[..., 1:2],
+            "obstacle_danger_index": s[..., 2:2 + k], "obstacle_region": s[..., 2 + k:]}
+
+
 def MovingMass(plant) -> float:
     """Total mass of the bodies that joints move (not welded to the world) [kg]: the default
     cap on the effective mass (a point backed by the fixed base cannot be moved anyway)."""

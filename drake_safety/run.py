@@ -28,7 +28,7 @@ from drake_safety.clearance import GroundTruth
 from drake_safety.diagram import JointLimits, MakeSafetyDiagram
 from drake_safety.planning.mode_machine import Mode
 from drake_safety.scenario import Scenario
-from drake_safety.systems.safety_planner import STATUS_FIELDS, SafetyPlanner
+from drake_safety.systems.safety_planner import SafetyPlanner
 from drake_safety.world import ArmInstance
 
 #: The vector ports that are logged (every control tick). Few and wide, and all of them C++
@@ -257,9 +257,6 @@ def _time_to_goal(t, q, goal, tolerance: float):
     return float(t[away[-1] + 1]) if len(away) else float(t[0])
 
 
-_STATUS = {name: k for k, name in enumerate(STATUS_FIELDS)}
-
-
 def _finite_or_none(x):
     return None if isinstance(x, float) and not math.isfinite(x) else x
 
@@ -290,6 +287,10 @@ def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: 
     k_worst, worst_obstacle = np.unravel_index(int(np.argmax(obstacle_di)), obstacle_di.shape)
     worst_di = float(obstacle_di[k_worst, worst_obstacle]) if names else 0.0
     worst_region = int(round(log["obstacle_region"][k_worst, worst_obstacle]))
+
+    def final(field):  # one status field at the end of the run (SafetyPlanner.STATUS_FIELDS)
+        return float(SafetyPlanner.status_field(status[-1], field))
+
     summary = {
         "scenario": scenario.name,
         "safety_enabled": bool(scenario.safety.enabled),
@@ -306,20 +307,20 @@ def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: 
         "final_danger_index": final_di,
         "cleared": bool(final_di < scenario.safety.threshold),
         "time_evasive_s": float(np.isin(mode, (Mode.EVASIVE, Mode.HOLDING)).sum() * dt),
-        "evasive_onsets": int(status[-1, 1]),
+        "evasive_onsets": int(final("evasive_onsets")),
         "goal_reached": bool(goal_error <= scenario.task.goal_tolerance_rad
                              and final_speed < 0.05),
         "goal_error_rad": goal_error,
-        "goal_unreachable": bool(status[-1, 3] > 0.5),
+        "goal_unreachable": bool(final("goal_unreachable") > 0.5),
         "final_q": q[-1].tolist(),
         "final_joint_speed_rad_s": final_speed,
-        "replan_requests": int(status[-1, 0]),
-        "replans_executed": int(status[-1, _STATUS["replans_executed"]]),
-        "replans_rejected": int(status[-1, _STATUS["replans_rejected"]]),
-        "replans_timed_out": int(status[-1, _STATUS["replans_timed_out"]]),
+        "replan_requests": int(final("replan_requests")),
+        "replans_executed": int(final("replans_executed")),
+        "replans_rejected": int(final("replans_rejected")),
+        "replans_timed_out": int(final("replans_timed_out")),
         "planning_time_s": _planning_times(planning_records),
         "time_to_goal_s": _time_to_goal(log["t"], q, goal, scenario.task.goal_tolerance_rad),
-        "faults": int(status[-1, 2]),
+        "faults": int(final("faults")),
         "time_in_fault_s": float((mode == Mode.FAULT).sum() * dt),
         "joint_limits_respected": bool(((q >= lower - 1e-3) & (q <= upper + 1e-3)).all()),
         "max_effort_fraction": float((np.abs(log["effort"]) / effort_limit).max()),

@@ -185,13 +185,22 @@ def smooth_path(waypoints, limits: JointLimits, samples_per_segment: int = 40
 
 
 def within_joint_limits(trajectory: PiecewisePolynomial, limits: JointLimits,
-                        step: float = 0.005) -> bool:
+                        step: float = 0.005, derivatives: bool = False) -> bool:
     """Every joint inside [q_lower, q_upper] (1e-9 rad slack) at every ``step`` of the
     trajectory and at its end (a spline through waypoints can overshoot a limit between them;
-    rest-to-rest segments between waypoints inside the box cannot)."""
+    rest-to-rest segments between waypoints inside the box cannot); with ``derivatives`` also
+    |qdot| <= v_limit and |qddot| <= a_limit (1e-6 relative slack)."""
     t0, t1 = trajectory.start_time(), trajectory.end_time()
-    q = trajectory.vector_values(np.r_[np.arange(t0, t1, step), t1]).T
-    return bool(((q >= limits.q_lower - 1e-9) & (q <= limits.q_upper + 1e-9)).all())
+    ts = np.r_[np.arange(t0, t1, step), t1]
+    q = trajectory.vector_values(ts).T
+    if not ((q >= limits.q_lower - 1e-9) & (q <= limits.q_upper + 1e-9)).all():
+        return False
+    if not derivatives:
+        return True
+    v = np.abs(trajectory.derivative(1).vector_values(ts).T)
+    a = np.abs(trajectory.derivative(2).vector_values(ts).T)
+    return bool((v <= limits.v_limit * (1 + 1e-6)).all()
+                and (a <= limits.a_limit * (1 + 1e-6)).all())
 
 
 def predicted_obstacles(obstacles: SphereSet, t: float) -> SphereSet:

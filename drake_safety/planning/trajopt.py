@@ -76,8 +76,8 @@ What was decided, and why:
 * Initial guesses, in the order of ``guesses`` (each made only when those before it gave
   nothing): "line", the straight joint-space line; "rrt", the path of ``RrtConnectPlanner``
   for the same problem, fitted by least squares onto the B-spline.
-* A solution's limits are confirmed on a 5 ms grid (``within_limits``); it is checked as
-  optimised, then stretched in time by ``TIME_SCALES`` (2: half the speed, as finish_path
+* A solution's limits are confirmed on a 5 ms grid (``problem.within_joint_limits``); it is
+  checked as optimised, then stretched in time by ``TIME_SCALES`` (2: half the speed, as finish_path
   does); the first with DI(t) <= DI_plan at every checked time is the answer. None =>
   NO_SAFE_PATH with the best try's reason.
 * The ends' own DI at rest is checked first (the goal's against static obstacles): every plan
@@ -110,7 +110,6 @@ from drake_safety.core.spheres import SphereSet
 from drake_safety.danger_evaluation import DangerEvaluation
 from drake_safety.planning.planners import TIME_SCALES, RrtConnectPlanner, _horizon
 from drake_safety.planning.problem import (
-    JointLimits,
     PathDanger,
     PlanAnswer,
     PlanningProblem,
@@ -118,6 +117,7 @@ from drake_safety.planning.problem import (
     predicted_obstacles,
     rest_to_rest_duration,
     swept_obstacles,
+    within_joint_limits,
 )
 
 #: Spline order of the path (4: cubic, C2; ``bspline_to_piecewise`` relies on it).
@@ -264,20 +264,6 @@ def stretched(trajectory: PiecewisePolynomial, scale: float) -> PiecewisePolynom
     return PiecewisePolynomial.CubicHermite(scale * breaks, q, v / scale)
 
 
-def within_limits(trajectory: PiecewisePolynomial, limits: JointLimits,
-                  step: float = 0.005) -> bool:
-    """Whether q, qdot and qddot keep the limits (to 1e-9 rad, 1e-6 relative) every ``step``
-    seconds: the B-spline bounds guarantee it up to the solver's tolerance, this confirms it."""
-    ts = np.r_[np.arange(trajectory.start_time(), trajectory.end_time(), step),
-               trajectory.end_time()]
-    q = trajectory.vector_values(ts).T
-    v = np.abs(trajectory.derivative(1).vector_values(ts).T)
-    a = np.abs(trajectory.derivative(2).vector_values(ts).T)
-    return bool((q >= limits.q_lower - 1e-9).all() and (q <= limits.q_upper + 1e-9).all()
-                and (v <= limits.v_limit * (1 + 1e-6)).all()
-                and (a <= limits.a_limit * (1 + 1e-6)).all())
-
-
 def _basis(num_control_points: int, duration: float) -> BsplineBasis:
     return BsplineBasis(SPLINE_ORDER, num_control_points, KnotVectorType.kClampedUniform, 0.0,
                         duration)
@@ -419,7 +405,7 @@ class TrajOptPlanner:
                     self.log.append((guess_name, margin, False, None, None))
                     break
                 trajectory = bspline_to_piecewise(spline, q0, q1)
-                if not within_limits(trajectory, problem.limits):
+                if not within_joint_limits(trajectory, problem.limits, derivatives=True):
                     self.log.append((guess_name, margin, False, None, None))
                     break
                 for scale in TIME_SCALES:

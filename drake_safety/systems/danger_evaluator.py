@@ -13,9 +13,13 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from drake_safety.core import kernels
 from drake_safety.core.spheres import SphereSet
-from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
+from drake_safety.danger_evaluation import (
+    DangerEvaluation,
+    DangerReport,
+    SplitDangerSummary,
+    WriteDangerSummary,
+)
 
 
 class DangerEvaluator(LeafSystem):
@@ -69,12 +73,8 @@ class DangerEvaluator(LeafSystem):
 
     def split_summary(self, summary) -> dict:
         """The ``summary`` port's pieces (one vector, or a (T, 2 + 2K) log of them) by the
-        names of the ports they copy: max_danger_index, min_distance, obstacle_danger_index,
-        obstacle_region."""
-        s = np.asarray(summary, float)
-        k = self._k
-        return {"max_danger_index": s[..., 0:1], "min_distance": s[..., 1:2],
-                "obstacle_danger_index": s[..., 2:2 + k], "obstacle_region": s[..., 2 + k:]}
+        names of the ports they copy (SplitDangerSummary)."""
+        return SplitDangerSummary(summary)
 
     @property
     def evaluation(self) -> DangerEvaluation:
@@ -98,21 +98,24 @@ class DangerEvaluator(LeafSystem):
     def _calc_min_distance(self, context, output: BasicVector):
         output.SetAtIndex(0, min(self.report_output.Eval(context).min_distance, 1e3))
 
+    def _summary_of(self, context) -> np.ndarray:
+        """[max DI, min distance, DI per obstacle, region per obstacle] of the report
+        (WriteDangerSummary, the layout the safety planner logs too)."""
+        out = np.empty(2 + 2 * self._k)
+        WriteDangerSummary(self.report_output.Eval(context), out)
+        return out
+
     def _worst_per_obstacle(self, report: DangerReport):
         """(DI, region) of the worst critical point per obstacle id 0..k-1."""
         out = np.empty(2 + 2 * self._k)
-        kernels.danger_summary(np.ascontiguousarray(report.di), report.obstacle,
-                               report.region, 1e3, out)
+        WriteDangerSummary(report, out)
         return out[2:2 + self._k], out[2 + self._k:]
 
     def _calc_summary(self, context, output: BasicVector):
-        report = self.report_output.Eval(context)
-        di, region = self._worst_per_obstacle(report)
-        output.SetFromVector(np.concatenate(
-            [[report.max_di, min(report.min_distance, 1e3)], di, region]))
+        output.SetFromVector(self._summary_of(context))
 
     def _calc_obstacle_danger(self, context, output: BasicVector):
-        output.SetFromVector(self._worst_per_obstacle(self.report_output.Eval(context))[0])
+        output.SetFromVector(self._summary_of(context)[2:2 + self._k])
 
     def _calc_obstacle_region(self, context, output: BasicVector):
-        output.SetFromVector(self._worst_per_obstacle(self.report_output.Eval(context))[1])
+        output.SetFromVector(self._summary_of(context)[2 + self._k:])

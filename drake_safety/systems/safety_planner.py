@@ -50,7 +50,12 @@ from drake_safety.core.virtual_force import (
     integrate_commanded_state,
     joint_accelerations,
 )
-from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
+from drake_safety.danger_evaluation import (
+    DangerEvaluation,
+    DangerReport,
+    SplitDangerSummary,
+    WriteDangerSummary,
+)
 from drake_safety.planning import mode_machine
 from drake_safety.planning.mode_machine import Action, Mode, ModeParams, ModeState, Tick
 from drake_safety.planning.problem import PlanAnswer, PlanStatus, ReplanRequest
@@ -64,16 +69,12 @@ STATUS_FIELDS = (
     "awaiting_plan", "plan_id", "plan_complete",
 )
 _STATUS = {name: k for k, name in enumerate(STATUS_FIELDS)}
-#: min distance reported with no critical point [m].
-NO_DISTANCE_M = 1e3
 #: An answered plan must start within this of the commanded configuration [rad] (the arm
 #: holds at rest while it waits: it moves far less) ...
 PLAN_START_TOLERANCE_RAD = 0.01
 #: ... and last at most this long [s] (the table is sampled at the control period).
 MAX_PLAN_S = 600.0
-_NO_DI = np.zeros(0)
 _STOPPED = ("controlled stop: no danger evaluated to act on",)
-_NO_ID = np.zeros(0, np.int64)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -194,12 +195,8 @@ class SafetyPlanner(LeafSystem):
 
     @staticmethod
     def split_summary(summary) -> dict:
-        """A summary block (or a (T, 2 + 2K) log of them) by piece: max_danger_index,
-        min_distance, obstacle_danger_index, obstacle_region."""
-        s = np.asarray(summary, float)
-        k = (s.shape[-1] - 2) // 2
-        return {"max_danger_index": s[..., 0:1], "min_distance": s[..., 1:2],
-                "obstacle_danger_index": s[..., 2:2 + k], "obstacle_region": s[..., 2 + k:]}
+        """A summary block (or a (T, 2 + 2K) log of them) by piece (SplitDangerSummary)."""
+        return SplitDangerSummary(summary)
 
     @staticmethod
     def status_field(status, name: str):
@@ -241,8 +238,8 @@ class SafetyPlanner(LeafSystem):
             x_m if np.isfinite(x_m).all() else now)
         o = self._offsets
         x[o[4]:o[5]] = now
-        self._summary(None, x[o[5]:o[6]])
-        self._summary(None, x[o[6]:o[7]])
+        WriteDangerSummary(None, x[o[5]:o[6]])
+        WriteDangerSummary(None, x[o[6]:o[7]])
         state.get_mutable_discrete_state(self._x_index).SetFromVector(x)
 
     def _checked(self, answer: PlanAnswer | None, t: float, q_c):
@@ -270,14 +267,13 @@ class SafetyPlanner(LeafSystem):
         return dataclasses.replace(answer, status=PlanStatus.NO_SAFE_PATH, trajectory=None,
                                    reason=problem), None
 
-    def _fault_reasons(self, t, x_m, obstacles, reports) -> tuple[str, ...]:
+    def _fault_reasons(self, t, obstacles, reports) -> tuple[str, ...]:
+        """Each report's problems (the measured one's cover a non-finite measured state and
+        invalid obstacles; the others a non-finite plan), once each, and stale perception."""
         reasons = []
-        if not np.isfinite(x_m).all():
-            reasons.append("measured state is not finite")
-        reasons += obstacles.problems()
         for r in reports:
             if r is not None:
-                reasons += r.problems
+                reasons += [p for p in r.problems if p not in reasons]
         if t - obstacles.stamp > self._stale_timeout + 1e-9:
             reasons.append(f"perception is stale ({t - obstacles.stamp:.3f} s old)")
         return tuple(reasons)
@@ -295,24 +291,17 @@ class SafetyPlanner(LeafSystem):
             force)
         return q, v, force
 
-    def _stop_step(self, q_c, v_c):
-        """Controlled stop: eq (10) damping on every joint."""
+    def _stop_step(self, q_c, v_c, M=None):
+        """Controlled stop: eq (10) damping on every joint (M: the mass matrix at q_c, if this
+        tick already has it)."""
         force = -self._forces.damping * v_c
-        qdd = joint_accelerations(force, self._evaluation.mass_matrix(q_c),
-                                  self._forces.max_acceleration)
+        if M is None:
+            M = self._evaluation.mass_matrix(q_c)
+        qdd = joint_accelerations(force, M, self._forces.max_acceleration)
         q, v = integrate_commanded_state(q_c, v_c, qdd, self._dt, self._q_lower,
                                          self._q_upper, self._v_limit)
         # Damping alone decays exponentially; finish the stop once it is negligible.
         return q, np.where(np.abs(v) < 1e-4, 0.0, v), force
-
-    @staticmethod
-    def _summary(report: DangerReport | None, out: np.ndarray) -> None:
-        """The summary block of ``report`` (none: no critical point) written into ``out``."""
-        if report is None or not len(report):
-            kernels.danger_summary(_NO_DI, _NO_ID, _NO_ID, NO_DISTANCE_M, out)
-        else:
-            kernels.danger_summary(np.ascontiguousarray(report.di), report.obstacle,
-                                   report.region, float(report.distance.min()), out)
 
     # ------------------------------------------------------------------------------ update
 
@@ -337,7 +326,7 @@ class SafetyPlanner(LeafSystem):
             planned = evaluate(nxt[:n], nxt[n:], obstacles, t)
         else:
             commanded, M = evaluate(q_c, v_c, obstacles, t, with_mass_matrix=True)
-        reasons = self._fault_reasons(t, x_m, obstacles, (measured, planned, commanded))
+        reasons = self._fault_reasons(t, obstacles, (measured, planned, commanded))
         di_m = measured.max_di
         force = np.zeros(n)
 
@@ -369,7 +358,8 @@ class SafetyPlanner(LeafSystem):
             elif action in (Action.SEED_AND_STOP, Action.STOP):
                 if action == Action.SEED_AND_STOP and finite_m:
                     q_c, v_c = self._clamp(x_m)
-                q_c, v_c, force = self._stop_step(q_c, v_c)
+                    M = None  # evaluated at the old commanded state, if at all
+                q_c, v_c, force = self._stop_step(q_c, v_c, M)
             else:  # SEED_AND_EVADE, EVADE
                 if action == Action.SEED_AND_EVADE or commanded is None:
                     if action == Action.SEED_AND_EVADE:
@@ -391,8 +381,8 @@ class SafetyPlanner(LeafSystem):
         x[:n], x[n:2 * n], x[o[1]:o[2]] = q_c, v_c, force
         x[o[2]] = modes.mode
         x[o[4]:o[5]] = plan.state(t)
-        self._summary(measured, x[o[5]:o[6]])  # no rows when invalid: DI 0, no region
-        self._summary(planned, x[o[6]:o[7]])
+        WriteDangerSummary(measured, x[o[5]:o[6]])  # no rows when invalid: DI 0, no region
+        WriteDangerSummary(planned, x[o[6]:o[7]])
         if not np.isfinite(x).all():  # defensive, unreachable by design: never emit NaN
             previous = context.get_discrete_state(self._x_index).value()
             bad = ~np.isfinite(x)
