@@ -158,7 +158,7 @@ def test_a_reversed_joint_and_the_world_body_are_refused():
     plant.AddJoint(RevoluteJoint("j_a", plant.world_frame(), a.body_frame(), [0.0, 0.0, 1.0]))
     plant.AddJoint(RevoluteJoint("j_ba", b.body_frame(), a.body_frame(), [0.0, 1.0, 0.0]))
     plant.Finalize()
-    with pytest.raises(UnsupportedArmError):
+    with pytest.raises(UnsupportedArmError, match="child of two joints"):
         ArmKinematics.FromPlant(plant, [b])
     tree = _tree_plant()
     with pytest.raises(UnsupportedArmError, match="world"):

@@ -190,3 +190,23 @@ def test_auto_gains_cap_kd_inside_the_discrete_stability_bound():
     np.testing.assert_allclose(pid.get_Kd_vector(), 0.2 * lo / 1e-3, rtol=1e-12)
     np.testing.assert_allclose(pid.get_Kp_vector(), (0.2 * lo / 1e-3) ** 2 / (4 * hi),
                                rtol=1e-12)
+
+
+def test_replan_speed_is_capped_by_the_scaled_velocity_limits():
+    """Plans go no faster than the safety planner's scaled limits: with limits of 2 rad/s,
+    velocity_limit_scale 0.5 and a replan speed of 100 rad/s, the plans' limit is 1 rad/s."""
+    import numpy as np
+
+    from drake_safety.diagram import MakeReplanner
+    from drake_safety.planning.task_plan import TaskTrajectory
+    from drake_safety.systems.replanner import NoRequest
+
+    scenario = LoadScenario("planar_pass", overrides=[
+        "safety.velocity_limit_scale=0.5", "task.replan_speed_rad_s=100"])
+    diagram = MakeSafetyDiagram(scenario)
+    planner = diagram.GetSubsystemByName("safety_planner")
+    replanner = MakeReplanner(scenario, planner.evaluation,
+                              TaskTrajectory(scenario.task.times, scenario.task.waypoints),
+                              (np.full(3, -3.0), np.full(3, 3.0), np.full(3, 2.0)))
+    np.testing.assert_array_equal(replanner.problem_for(NoRequest(3)).limits.v_limit,
+                                  np.full(3, 1.0))

@@ -364,3 +364,39 @@ def test_answers_are_immutable_values():
     assert copy.deepcopy(answer) is answer
     with pytest.raises(AttributeError):
         answer.status = PlanStatus.NO_SAFE_PATH
+
+
+def test_a_trajectory_below_the_lower_limit_is_outside():
+    limits = JointLimits(np.full(3, -1.0), np.full(3, 1.0), np.full(3, 0.5), np.full(3, 2.0))
+    dip = PiecewisePolynomial.FirstOrderHold([0.0, 0.5, 1.0],
+                                             np.c_[np.zeros(3), [-1.1, 0.0, 0.0], np.zeros(3)])
+    assert not within_joint_limits(dip, limits)  # q0 = -1.1 < -1 at t = 0.5
+    edge = PiecewisePolynomial.FirstOrderHold([0.0, 1.0], np.c_[np.zeros(3), [-1.0, 0.0, 0.0]])
+    assert within_joint_limits(edge, limits)  # on the bound: inside
+
+
+class FixedDanger(PathDanger):
+    """A PathDanger whose DI is a given function of q (DI_t = 1, margin 0.7)."""
+
+    def __init__(self, evaluation, di):
+        super().__init__(evaluation, 1.0, margin=0.7)
+        self._di = di
+
+    def di(self, q, v, obstacles):
+        return self._di(q)
+
+
+def test_a_nan_danger_index_counts_as_the_worst(judge):
+    danger = FixedDanger(judge, lambda q: np.nan if q[0] > 0.5 else 0.0)
+    ramp = PiecewisePolynomial.FirstOrderHold([0.0, 1.0], np.c_[np.zeros(3), [1.0, 0.0, 0.0]])
+    worst, at = danger.trajectory_max_di(ramp, 0.0, FAR)
+    assert worst == np.inf and 0.5 < at <= 0.5 + danger.check_step_s + 1e-12  # the first NaN
+    worst, at = danger.trajectory_max_di(ramp, 0.0, FAR, stop_above=0.21)
+    assert worst == np.inf and 0.5 < at <= 0.5 + danger.check_step_s + 1e-12
+
+
+@pytest.mark.parametrize("start, expected", [(0.1, 0.7), (0.8, 0.8), (3.0, 1.0)])
+def test_the_plan_limit_is_capped_at_the_threshold(judge, start, expected):
+    """DI_plan = max(0.7 DI_t, min(DI of the start, DI_t)) with DI_t = 1."""
+    danger = FixedDanger(judge, lambda q: start)
+    assert danger.limit(PlanningProblem(HOLD, GOAL, 0.0, FAR, LIMITS)) == pytest.approx(expected)

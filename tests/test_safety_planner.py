@@ -32,7 +32,7 @@ from drake_safety.danger_evaluation import DangerEvaluation, DangerReport
 from drake_safety.planning.mode_machine import Counters, Mode, ModeParams, ModeState, Pending
 from drake_safety.planning.problem import PlanAnswer, PlanStatus, ReplanRequest
 from drake_safety.planning.task_plan import ActivePlan
-from drake_safety.systems.safety_planner import STATUS_FIELDS, SafetyPlanner
+from drake_safety.systems.safety_planner import MAX_PLAN_S, STATUS_FIELDS, SafetyPlanner
 
 DT = 1e-3
 CAP = 4.5
@@ -845,8 +845,8 @@ def test_no_safe_path_holds_and_backs_off(arm):
     assert rig.mode == Mode.HOLDING and rig.status("replans_rejected") == 1
 
 
-@pytest.mark.parametrize("bad", ["missing", "two_joints", "nan", "elsewhere", "moving",
-                                 "endless"])
+@pytest.mark.parametrize("bad", ["missing", "two_joints", "nan", "nan_later", "elsewhere",
+                                 "moving", "endless"])
 def test_an_ok_answer_that_cannot_be_executed_is_refused(arm, bad):
     """An OK answer without a usable trajectory (none, the wrong number of joints, NaN, not
     starting at rest where the arm holds, endless) is taken as "no safe path": the arm holds
@@ -862,14 +862,18 @@ def test_an_ok_answer_that_cannot_be_executed_is_refused(arm, bad):
     elif bad == "nan":
         trajectory = PiecewisePolynomial.CubicHermite([0.0, 0.1], np.c_[q0, q0 * np.nan],
                                                       np.zeros((3, 2)))
+    elif bad == "nan_later":  # starts finite and at rest: only the table check refuses it
+        trajectory = PiecewisePolynomial.CubicHermite([0.0, 0.1, 0.2],
+                                                      np.c_[q0, q0, q0 * np.nan],
+                                                      np.zeros((3, 3)))
     elif bad == "elsewhere":  # starts 0.05 rad from where the arm holds
         trajectory = PiecewisePolynomial.CubicHermite([0.0, 0.1], np.c_[q0 + 0.05, q0],
                                                       np.zeros((3, 2)))
     elif bad == "moving":  # starts where it holds, but at 0.5 rad/s
         trajectory = PiecewisePolynomial.CubicHermite([0.0, 0.1], np.c_[q0, q0 + 0.05],
                                                       np.c_[np.full(3, 0.5), np.zeros(3)])
-    else:  # far longer than any plan may be
-        trajectory = PiecewisePolynomial.CubicHermite([0.0, 1e6], np.c_[q0, q0],
+    else:  # a second longer than any plan may be
+        trajectory = PiecewisePolynomial.CubicHermite([0.0, MAX_PLAN_S + 1.0], np.c_[q0, q0],
                                                       np.zeros((3, 2)))
     rig.set(answer=PlanAnswer(1, PlanStatus.OK, trajectory))
     rig.tick()

@@ -296,8 +296,10 @@ class PathDanger:
             q = trajectory.value(t).ravel()
             v = trajectory.EvalDerivative(t, 1).ravel()
             di = self.di(q, v, predicted_obstacles(obstacles, t_start + tau))
-            if not di <= worst:  # NaN counts as the worst
-                worst, at = (di if di == di else np.inf), float(tau)
+            if di != di:  # NaN counts as the worst
+                di = np.inf
+            if di > worst or (di == np.inf and worst < np.inf):
+                worst, at = di, float(tau)
                 if worst > stop_above:
                     break
         return worst, at
