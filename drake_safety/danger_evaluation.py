@@ -24,6 +24,7 @@ distance than a hand.
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
@@ -31,10 +32,15 @@ from pydrake.multibody.tree import BodyIndex, JacobianWrtVariable
 from drake_safety.arm_kinematics import ArmKinematics, UnsupportedArmError
 from drake_safety.bodies.body_regions import region_weight_table
 from drake_safety.bodies.robot_spheres import RobotSpheres
-from drake_safety.core import kernels
+from drake_safety.core import evaluation_kernel, kernels
 from drake_safety.core.danger import MAX_APPROACH_VELOCITY_MPS, DangerParams
 from drake_safety.core.inertia import effective_masses
-from drake_safety.core.spheres import SphereSet, find_critical_points
+from drake_safety.core.spheres import (
+    _FALLBACK_U_XYZ,
+    COINCIDENT_CENTRES_M,
+    SphereSet,
+    find_critical_points,
+)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -120,6 +126,7 @@ class DangerReport:
 NO_DISTANCE_M = 1e3
 _NO_DI = np.zeros(0)
 _NO_ID = np.zeros(0, np.int64)
+_NO_SUMMARY = np.zeros(0)
 
 
 def WriteDangerSummary(report: DangerReport | None, out: np.ndarray) -> None:
@@ -220,6 +227,20 @@ class DangerEvaluation:
         self._factor_constants = (p.d_floor, p.d_max, p.k_d, p.v_min, p.k_v,
                                   MAX_APPROACH_VELOCITY_MPS, p.i_max)
         self._unit_weights = np.ones(0)
+        self._chain_args = None
+        self._q_shape, self._v_shape = (self.nq,), (self.nv,)
+        if self.kinematics is not None and robot_spheres.num_spheres:
+            # the arrays of evaluation_kernel.evaluate_state
+            k, m = self.kinematics, self.kinematics.model
+            body_of_sphere = np.ascontiguousarray(robot_spheres.link_of_sphere, np.int64)
+            self._chain_args = (m.parent, m.joint_type, m.axis, m.X_PF, m.X_MB, m.q_index,
+                                m.ancestor, k._X_WB, k._axis_W, k._origin_W,  # noqa: SLF001
+                                k.link_of_body[body_of_sphere],
+                                np.ascontiguousarray(robot_spheres.p_BS, float),
+                                np.ascontiguousarray(robot_spheres.radii, float),
+                                body_of_sphere, k.link_of_body, self._p_WS)
+            self._kernel_constants = (self.cap, *self._factor_constants,
+                                      COINCIDENT_CENTRES_M, *_FALLBACK_U_XYZ)
 
     def _ones(self, m: int) -> np.ndarray:
         if self._unit_weights.shape[0] < m:
@@ -257,8 +278,27 @@ class DangerEvaluation:
         return self.plant.CalcMassMatrix(self._context)
 
     def evaluate(self, q, v, obstacles: SphereSet, time: float = 0.0,
-                 with_mass_matrix: bool = False):
-        """The DangerReport at state (q, v); with_mass_matrix also returns M(q)."""
+                 with_mass_matrix: bool = False, summary: np.ndarray | None = None):
+        """The DangerReport at state (q, v); with_mass_matrix also returns M(q).
+
+        ``summary``, when given (a writable float64 array of 2 + 2K), receives the report's
+        danger summary (``WriteDangerSummary``), written by the same compiled call.
+        """
+        report, M = self._evaluate(q, v, obstacles, time, with_mass_matrix, summary)
+        return (report, M) if with_mass_matrix else report
+
+    def _evaluate(self, q, v, obstacles, time, with_mass_matrix, summary):
+        if (self._chain_args is not None and self.kinematics is not None and len(obstacles)
+                and not obstacles._problems  # noqa: SLF001
+                and getattr(q, "shape", None) == self._q_shape
+                and getattr(v, "shape", None) == self._v_shape):
+            q_c, v_c = np.ascontiguousarray(q, float), np.ascontiguousarray(v, float)
+            # Drake's SetPositions refuses NaN: a non-finite (or overflowing) sum takes the
+            # step-by-step path, which names the problem
+            if math.isfinite(q_c.sum() + v_c.sum()):
+                fused = self._fused(q_c, v_c, obstacles, time, summary)
+                if fused is not None:
+                    return fused
         q = np.asarray(q, float)
         v = np.asarray(v, float)
         problems = []
@@ -270,9 +310,50 @@ class DangerEvaluation:
         problems += obstacles.problems()
         if problems:
             report = DangerReport.empty(self.nv, time, self.link_names, problems)
-            return (report, None) if with_mass_matrix else report
+            return self._summarised(report, None, summary)
 
         q = np.ascontiguousarray(q)
+        report, M = self._step_by_step(q, v, obstacles, time, with_mass_matrix)
+        return self._summarised(report, M, summary)
+
+    @staticmethod
+    def _summarised(report, M, summary):
+        if summary is not None:
+            WriteDangerSummary(report, summary)
+        return report, M
+
+    def _fused(self, q, v, obstacles, time, summary):
+        """``evaluation_kernel.evaluate_state``: (report, M), or None when its Cholesky
+        refuses M (the step-by-step path then takes the general solve)."""
+        self.plant.SetPositions(self._context, q)
+        M = self.plant.CalcMassMatrix(self._context)
+        status, ints, floats, terms, m_u, region = evaluation_kernel.evaluate_state(
+            q, v, *self._chain_args, obstacles.p_WC, obstacles.radii, obstacles.v_WC,
+            obstacles.obstacle_ids, obstacles.regions, self._region_weight,
+            np.ascontiguousarray(M),
+            *self._kernel_constants, _NO_SUMMARY if summary is None else summary)
+        if status in (evaluation_kernel.MASS_MATRIX_REFUSED,
+                      evaluation_kernel.NONFINITE_STATE):
+            return None  # the step-by-step path solves in NumPy or names the problem
+        if status == evaluation_kernel.VELOCITY_OVERFLOW:
+            report = DangerReport.empty(self.nv, time, self.link_names,
+                                        ("approach velocity overflows",))
+            return self._summarised(report, M, summary)
+        m = ints.shape[1]
+        xyz = floats[m:].reshape(4, m, 3)
+        # DangerReport's fields without its frozen __init__ (17 object.__setattr__ calls)
+        report = object.__new__(DangerReport)
+        report.__dict__.update(
+            time=float(time), link=ints[0], obstacle=ints[1], p_robot=xyz[1],
+            p_obstacle=xyz[2], u=xyz[0], distance=floats[:m], approach_velocity=terms[:, 0],
+            effective_mass=m_u, f_d=terms[:, 1], f_v=terms[:, 2], f_i=terms[:, 3],
+            di=terms[:, 4], distance_gradient=terms[:, 5:], link_names=self.link_names,
+            problems=(), region=region)
+        return report, M
+
+    def _step_by_step(self, q, v, obstacles, time, with_mass_matrix):
+        """The evaluation one kernel or Drake call at a time (arms the compiled kinematics
+        do not model, and mass matrices the Cholesky kernel refuses)."""
         if self.kinematics is None:
             self.set_state(q, v)
         cps = find_critical_points(self._world_centres(q), self.spheres.radii,
@@ -283,8 +364,7 @@ class DangerEvaluation:
                 self.plant.SetPositions(self._context, q)
             M = self.plant.CalcMassMatrix(self._context)
         if len(cps) == 0:
-            report = DangerReport.empty(self.nv, time, self.link_names)
-            return (report, M) if with_mass_matrix else report
+            return DangerReport.empty(self.nv, time, self.link_names), M
 
         # Jacobians at the critical spheres' centres C (fixed in their body B). The robot point
         # p_r = C + r u moves with v_C + w x (r u), and w x (r u) is perpendicular to u, so
@@ -314,7 +394,7 @@ class DangerEvaluation:
         if not np.isfinite(vel).all():  # finite inputs whose velocities overflow
             report = DangerReport.empty(self.nv, time, self.link_names,
                                         ("approach velocity overflows",))
-            return (report, M) if with_mass_matrix else report
+            return report, M
         report = DangerReport(
             time=float(time), link=link, obstacle=cps.obstacle, p_robot=cps.p_robot,
             p_obstacle=cps.p_obstacle, u=cps.u, distance=cps.distance,
@@ -322,4 +402,4 @@ class DangerEvaluation:
             f_i=terms[:, 3], di=terms[:, 4], distance_gradient=terms[:, 5:],
             link_names=self.link_names, region=region,
         )
-        return (report, M) if with_mass_matrix else report
+        return report, M

@@ -38,6 +38,7 @@ limits and velocity limits, the virtual forces are bounded by Km times the large
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -316,15 +317,17 @@ class SafetyPlanner(LeafSystem):
         x_m = self.measured_state_input.Eval(context)
         obstacles = self.obstacles_input.Eval(context)
         evaluate = self._evaluation.evaluate
-        finite_m = bool(np.isfinite(x_m).all())
+        # a finite sum means every entry is finite (NaN and inf propagate); else check each
+        finite_m = math.isfinite(x_m.sum()) or bool(np.isfinite(x_m).all())
 
         # a non-finite measured state gives a report with problems (a fault), never "safe"
-        measured = evaluate(x_m[:n], x_m[n:], obstacles, t)
+        measured = evaluate(x_m[:n], x_m[n:], obstacles, t, summary=x[o[5]:o[6]])
         planned = commanded = M = None
         if modes.mode == Mode.NOMINAL or not self._enabled:
             nxt = plan.state(t + dt)
-            planned = evaluate(nxt[:n], nxt[n:], obstacles, t)
+            planned = evaluate(nxt[:n], nxt[n:], obstacles, t, summary=x[o[6]:o[7]])
         else:
+            WriteDangerSummary(None, x[o[6]:o[7]])
             commanded, M = evaluate(q_c, v_c, obstacles, t, with_mass_matrix=True)
         reasons = self._fault_reasons(t, obstacles, (measured, planned, commanded))
         di_m = measured.max_di
@@ -381,9 +384,7 @@ class SafetyPlanner(LeafSystem):
         x[:n], x[n:2 * n], x[o[1]:o[2]] = q_c, v_c, force
         x[o[2]] = modes.mode
         x[o[4]:o[5]] = plan.state(t)
-        WriteDangerSummary(measured, x[o[5]:o[6]])  # no rows when invalid: DI 0, no region
-        WriteDangerSummary(planned, x[o[6]:o[7]])
-        if not np.isfinite(x).all():  # defensive, unreachable by design: never emit NaN
+        if not math.isfinite(x.sum()) and not np.isfinite(x).all():  # defensive: never NaN
             previous = context.get_discrete_state(self._x_index).value()
             bad = ~np.isfinite(x)
             x = np.where(bad, np.nan_to_num(previous), x)
