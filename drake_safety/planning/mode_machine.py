@@ -216,7 +216,8 @@ def _evasive(state: ModeState, tick: Tick, p: ModeParams) -> tuple[ModeState, Ac
     calm = tick.at_rest and not danger
     hold = state.hold_timer + p.dt if calm else 0.0
     stuck = state.stuck_timer + p.dt if (tick.at_rest and not calm) else 0.0
-    state = dataclasses.replace(state, hold_timer=hold, stuck_timer=stuck)
+    if hold != state.hold_timer or stuck != state.stuck_timer:  # (a replace costs ~5 us)
+        state = dataclasses.replace(state, hold_timer=hold, stuck_timer=stuck)
     if calm and hold >= p.hold_time - 1e-12 and t >= state.retry_at - 1e-9:
         request_id = state.last_request_id + 1
         return dataclasses.replace(
