@@ -28,7 +28,8 @@ from drake_safety.clearance import GroundTruth
 from drake_safety.diagram import JointLimits, MakeSafetyDiagram
 from drake_safety.planning.mode_machine import Mode
 from drake_safety.scenario import Scenario
-from drake_safety.systems.safety_planner import SafetyPlanner
+from drake_safety.systems.safety_planner import FAULT_KIND_NAMES, SafetyPlanner
+from drake_safety.systems.sphere_perception import NO_SAMPLE_STAMP
 from drake_safety.world import ArmInstance
 
 #: The vector ports that are logged (every control tick). Few and wide, and all of them C++
@@ -83,6 +84,11 @@ SUMMARY_KEYS = {
                       "(null if it does not end there) [s]",
     "faults": "fault onsets (stale or invalid perception, NaN input)",
     "time_in_fault_s": "time spent in the fault (controlled stop) mode [s]",
+    "fault_intervals": "each fault: {start_s, end_s (null: to the end), reasons: why "
+                       "(stale perception, invalid perception, invalid robot state or plan)}",
+    "perception_frames": "perception's frames: {delivered (distinct stamps the safety system "
+                         "used), max_age_s (largest age of the data it used)} and, for the "
+                         "camera, the frame counts by outcome",
     "joint_limits_respected": "measured q stayed inside the joint limits (1 mrad tolerance)",
     "max_effort_fraction": "largest |torque| / effort limit over the run",
     "wall_time_s": "wall-clock time of the simulation [s]",
@@ -157,7 +163,8 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
     records = replanner.records(replanner.GetMyContextFromRoot(context))
     summary = Summarize(scenario, log, plant, wall, T, station,
                         truth.closest_contact(log["t"], log["measured_state"],
-                                              log["true_distances"]), records)
+                                              log["true_distances"]), records,
+                        _perception_counts(station, context))
     return RunResult(scenario, summary, log, diagram, meshcat, records)
 
 
@@ -248,6 +255,32 @@ def _planning_times(records) -> dict:
             "median": float(np.median(times)) if times else None, "calls": len(times)}
 
 
+def _fault_intervals(t, mode, status) -> list[dict]:
+    """The FAULT stretches of the mode log, each with the reasons of its ticks (the status
+    field ``fault_kind``, SafetyPlanner.FAULT_KIND_NAMES)."""
+    fault = mode == Mode.FAULT
+    kinds = SafetyPlanner.status_field(status, "fault_kind").round().astype(int)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], fault.astype(int), [0]])))
+    out = []
+    for start, end in zip(edges[::2], edges[1::2], strict=True):
+        bits = int(np.bitwise_or.reduce(kinds[start:end])) if end > start else 0
+        out.append({"start_s": float(t[start]),
+                    "end_s": float(t[end]) if end < len(t) else None,
+                    "reasons": [name for bit, name in FAULT_KIND_NAMES.items() if bits & bit]})
+    return out
+
+
+def _perception_frames(t, status, counts: dict | None) -> dict:
+    """How many distinct perception stamps the safety system used and the largest age of
+    its data (status field ``perception_stamp``; the log keeps every tick's stamp)."""
+    stamps = SafetyPlanner.status_field(status, "perception_stamp")
+    seen = stamps > NO_SAMPLE_STAMP / 2
+    out = {"delivered": int(np.unique(stamps[seen]).size),
+           "max_age_s": float((t[seen] - stamps[seen]).max()) if seen.any() else None}
+    out.update(counts or {})
+    return out
+
+
 def _time_to_goal(t, q, goal, tolerance: float):
     """The time from which q stays within ``tolerance`` of the goal to the end, or None."""
     near = np.abs(q - goal).max(axis=1) <= tolerance
@@ -261,11 +294,22 @@ def _finite_or_none(x):
     return None if isinstance(x, float) and not math.isfinite(x) else x
 
 
+def _perception_counts(station, context) -> dict | None:
+    """The perception system's own frame counts (the camera's ``frame_counts``), if any."""
+    if not station.HasSubsystemNamed("perception"):
+        return None
+    perception = station.GetSubsystemByName("perception")
+    counts = getattr(perception, "frame_counts", None)
+    return counts(perception.GetMyContextFromRoot(context)) if counts else None
+
+
 def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: float,
-              station, closest=(None, None), planning_records=()) -> dict:
+              station, closest=(None, None), planning_records=(),
+              perception_counts: dict | None = None) -> dict:
     """The summary.json dict (keys in SUMMARY_KEYS) from the logs; ``closest`` is the
     (obstacle, region) of the smallest ground-truth distance (GroundTruth.closest_contact);
-    ``planning_records`` the replanner's answers (Replanner.records)."""
+    ``planning_records`` the replanner's answers (Replanner.records); ``perception_counts``
+    the perception system's frame counts by outcome (a camera's)."""
     from drake_safety.bodies.body_regions import region_name
 
     names = list(station.GetSubsystemByName("human_bodies").body_names)
@@ -322,6 +366,8 @@ def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: 
         "time_to_goal_s": _time_to_goal(log["t"], q, goal, scenario.task.goal_tolerance_rad),
         "faults": int(final("faults")),
         "time_in_fault_s": float((mode == Mode.FAULT).sum() * dt),
+        "fault_intervals": _fault_intervals(log["t"], mode, status),
+        "perception_frames": _perception_frames(log["t"], status, perception_counts),
         "joint_limits_respected": bool(((q >= lower - 1e-3) & (q <= upper + 1e-3)).all()),
         "max_effort_fraction": float((np.abs(log["effort"]) / effort_limit).max()),
         "wall_time_s": float(wall_time),

@@ -140,9 +140,93 @@ class HumanBodyConfig:
 
 
 @dataclasses.dataclass
-class PerceptionConfig:
-    """What the robot sees of the obstacles (``SpherePerception``)."""
+class StereoNoiseConfig:
+    """Depth noise of a stereo camera (docs/perception.md; REFERENCE.md section 4).
 
+    Depth z = f b / d from the disparity d [px], so a disparity error of std sigma_d gives
+    sigma_z = z^2 sigma_d / (f b), f the focal length in pixels (from the field of view).
+    """
+
+    #: Stereo baseline b [m] (RealSense D435: 0.050).
+    baseline_m: float = 0.05
+    #: Disparity noise std sigma_d [px] (0.08 px gives ~14 mm at 2 m for f = 447 px).
+    sigma_disparity_px: float = 0.08
+    #: Fraction of pixels with no return (depth 0), drawn independently per frame.
+    hole_fraction: float = 0.01
+    #: Seed of the noise and holes (frame k uses np.random.default_rng([seed, k])).
+    seed: int = 0
+
+
+@dataclasses.dataclass
+class DepthCameraConfig:
+    """One depth camera (a Drake ``RgbdSensor``, VTK renderer) for ``perception.kind: camera``."""
+
+    name: str = "camera"
+    #: Camera position in the world frame W [m] and the point it looks at [m].
+    position: list[float] = field(default_factory=lambda: [1.6, 0.0, 1.2])
+    look_at: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.6])
+    width: int = 320
+    height: int = 240
+    #: Vertical field of view [deg].
+    fov_y_deg: float = 58.0
+    #: Depth range [m]: nearer or farther returns are "no return".
+    min_depth_m: float = 0.2
+    max_depth_m: float = 5.0
+    fps: float = 30.0
+    noise: StereoNoiseConfig = field(default_factory=StereoNoiseConfig)
+
+
+@dataclasses.dataclass
+class CameraPipelineConfig:
+    """Depth image -> spheres (perception/pipeline.py)."""
+
+    #: Time from exposure to spheres at the safety system (exposure + processing + link) [s].
+    latency_s: float = 0.09
+    #: Frames rendered without people for the background model, before t = 0.
+    background_frames: int = 5
+    #: A pixel is foreground if it is nearer than the background by more than this [m].
+    background_tolerance_m: float = 0.05
+    #: Robot points removed inside the robot's spheres (at the measured state) grown by this [m].
+    robot_margin_m: float = 0.05
+    #: Voxel edge for clustering and the enveloping spheres [m].
+    voxel_size_m: float = 0.1
+    #: Clusters with fewer points are noise.
+    min_cluster_points: int = 30
+    #: Depth assumed behind the visible surface (the side the camera cannot see) [m].
+    unseen_depth_m: float = 0.15
+    #: Extra radius for the depth noise and the voxel's own extent [m].
+    radius_margin_m: float = 0.02
+    #: Every k-th pixel (rows and columns) is used.
+    pixel_stride: int = 1
+    #: Merge the voxel spheres that lie behind one another along the camera ray into one
+    #: conservative sphere per run (fewer spheres, a larger envelope).
+    merge_along_rays: bool = True
+
+
+@dataclasses.dataclass
+class TrackerConfig:
+    """Data association and velocities across frames (perception/tracker.py)."""
+
+    #: Constant-velocity Kalman filter: white-acceleration spectral density [m^2/s^3].
+    process_noise: float = 4.0
+    #: Measurement noise std of a track's position [m].
+    measurement_noise_m: float = 0.02
+    #: A measurement farther than this from a track's prediction starts a new track [m].
+    gate_m: float = 0.4
+    #: A track unseen for longer than this is dropped, and a person lost this long is a
+    #: fault (controlled stop) [s].
+    track_timeout_s: float = 1.0
+    #: A track unseen for a while is kept, grown by this speed times the time unseen [m/s]
+    #: (ISO 13855: 1.6 m/s walking, 2.0 m/s hand).
+    unseen_growth_m_s: float = 2.0
+
+
+@dataclasses.dataclass
+class PerceptionConfig:
+    """What the robot sees of the obstacles (``SpherePerception`` or the camera pipeline)."""
+
+    #: "truth": samples of the simulator's spheres; "camera": depth camera(s) -> spheres.
+    kind: str = "truth"
     rate_hz: float = 1000.0
     latency_s: float = 0.0
     noise_std_m: float = 0.0
@@ -156,6 +240,21 @@ class PerceptionConfig:
     #: Fault injection: [start, end] time windows [s] in which perception delivers nothing
     #: new (the robot's view goes stale), e.g. [[2.0, 2.5]].
     dropouts: list[list[float]] = field(default_factory=list)
+    #: Fault injection: each sample (frame) is lost with this probability (seeded by ``seed``).
+    drop_probability: float = 0.0
+    #: Fault injection: [start, end] windows in which the sensor repeats its last sample
+    #: (a frozen camera: same content, same stamp).
+    frozen: list[list[float]] = field(default_factory=list)
+    #: Fault injection: [start, end] windows of NaN/inf data (camera: NaN/inf depth).
+    invalid: list[list[float]] = field(default_factory=list)
+    #: Fault injection: [start, end] windows of all-zero depth frames (kind "camera" only: an
+    #: error for "truth").
+    zero_frames: list[list[float]] = field(default_factory=list)
+    #: Fault injection: [start, end, extra_s] windows with extra latency extra_s [s].
+    latency_spikes: list[list[float]] = field(default_factory=list)
+    cameras: list[DepthCameraConfig] = field(default_factory=list)
+    pipeline: CameraPipelineConfig = field(default_factory=CameraPipelineConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
 
 
 @dataclasses.dataclass
@@ -465,6 +564,83 @@ def _finite(values) -> bool:
     return all(isinstance(v, (int, float)) and math.isfinite(v) for v in values)
 
 
+def _validate_perception_kind_and_faults(p: PerceptionConfig, where: str):
+    """perception.kind and the fault-injection fields."""
+    _require(p.kind in ("truth", "camera"), where, "perception.kind",
+             f"must be 'truth' or 'camera', got {p.kind!r}")
+    _require(_finite([p.drop_probability]) and 0.0 <= p.drop_probability < 1.0, where,
+             "perception.drop_probability", f"must be in [0, 1), got {p.drop_probability}")
+    for name in ("dropouts", "frozen", "invalid", "zero_frames"):
+        for k, w in enumerate(getattr(p, name)):
+            _require(len(w) == 2 and _finite(w) and w[1] > w[0], where,
+                     f"perception.{name}[{k}]", f"must be [start, end] with end > start, got {w}")
+    for k, w in enumerate(p.latency_spikes):
+        _require(len(w) == 3 and _finite(w) and w[1] > w[0] and w[2] >= 0, where,
+                 f"perception.latency_spikes[{k}]",
+                 f"must be [start, end, extra_s] with end > start and extra_s >= 0, got {w}")
+    _require(not p.zero_frames or p.kind == "camera", where, "perception.zero_frames",
+             "are all-zero depth frames: they apply to perception.kind 'camera' only")
+
+
+def _validate_cameras_and_tracker(p: PerceptionConfig, where: str):
+    """perception.cameras, .pipeline and .tracker (the camera kind's fields; the tracker's
+    are used by both kinds)."""
+    _require(p.kind != "camera" or len(p.cameras) >= 1, where, "perception.cameras",
+             "needs at least one camera for perception.kind 'camera'")
+    names = [c.name for c in p.cameras]
+    for k, c in enumerate(p.cameras):
+        f = f"perception.cameras[{k}]"
+        _require(bool(c.name) and c.name not in names[:k], where, f"{f}.name",
+                 f"must be a unique non-empty name, got {c.name!r}")
+        for name in ("position", "look_at"):
+            v = getattr(c, name)
+            _require(len(v) == 3 and _finite(v), where, f"{f}.{name}",
+                     "must be a finite 3-vector")
+        _require(math.dist(c.position, c.look_at) > 1e-6, where, f"{f}.look_at",
+                 "must differ from the position (it sets the viewing direction)")
+        for name in ("width", "height"):
+            _require(getattr(c, name) >= 8, where, f"{f}.{name}",
+                     f"must be >= 8 pixels, got {getattr(c, name)}")
+        _require(_finite([c.fov_y_deg]) and 0 < c.fov_y_deg < 180, where, f"{f}.fov_y_deg",
+                 f"must be in (0, 180) degrees, got {c.fov_y_deg}")
+        _require(_finite([c.min_depth_m]) and c.min_depth_m > 0, where, f"{f}.min_depth_m",
+                 f"must be > 0, got {c.min_depth_m}")
+        _require(_finite([c.max_depth_m]) and c.max_depth_m > c.min_depth_m, where,
+                 f"{f}.max_depth_m", f"must be finite and > min_depth_m ({c.min_depth_m})")
+        _require(_finite([c.fps]) and c.fps > 0, where, f"{f}.fps", f"must be > 0, got {c.fps}")
+        n = c.noise
+        _require(_finite([n.baseline_m]) and n.baseline_m > 0, where, f"{f}.noise.baseline_m",
+                 f"must be > 0, got {n.baseline_m}")
+        _require(_finite([n.sigma_disparity_px]) and n.sigma_disparity_px >= 0, where,
+                 f"{f}.noise.sigma_disparity_px", f"must be >= 0, got {n.sigma_disparity_px}")
+        _require(_finite([n.hole_fraction]) and 0 <= n.hole_fraction < 1, where,
+                 f"{f}.noise.hole_fraction", f"must be in [0, 1), got {n.hole_fraction}")
+        _require(n.seed >= 0, where, f"{f}.noise.seed", f"must be >= 0, got {n.seed}")
+    q = p.pipeline
+    for name, low, strict in (("latency_s", 0, False), ("background_frames", 1, False),
+                              ("background_tolerance_m", 0, True), ("robot_margin_m", 0, False),
+                              ("voxel_size_m", 0, True), ("min_cluster_points", 1, False),
+                              ("unseen_depth_m", 0, False), ("radius_margin_m", 0, False),
+                              ("pixel_stride", 1, False)):
+        v = getattr(q, name)
+        _require(_finite([v]) and (v > low if strict else v >= low), where,
+                 f"perception.pipeline.{name}", f"must be {'>' if strict else '>='} {low}, "
+                 f"got {v}")
+    tr = p.tracker
+    for name, strict in (("process_noise", True), ("measurement_noise_m", True),
+                         ("gate_m", True), ("track_timeout_s", True),
+                         ("unseen_growth_m_s", False)):
+        v = getattr(tr, name)
+        _require(_finite([v]) and (v > 0 if strict else v >= 0), where,
+                 f"perception.tracker.{name}", f"must be {'>' if strict else '>='} 0, got {v}")
+    if p.kind == "camera" and p.cameras:
+        slowest = min(c.fps for c in p.cameras)
+        _require(p.stale_timeout_s > q.latency_s + 1.0 / slowest, where,
+                 "perception.stale_timeout_s",
+                 f"must exceed perception.pipeline.latency_s + 1/fps of the slowest camera "
+                 f"({q.latency_s + 1.0 / slowest:.4g} s), or every frame would be stale")
+
+
 def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | None = None):
     """Range checks that the types alone cannot express. Raises ScenarioError."""
     _require(re.fullmatch(r"[A-Za-z0-9_.-]+", s.name or "") is not None
@@ -535,12 +711,11 @@ def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | N
     _require(_finite([p.stale_timeout_s]) and p.stale_timeout_s > 0, where,
              "perception.stale_timeout_s", "must be > 0")
     _require(p.seed >= 0, where, "perception.seed", f"must be >= 0, got {p.seed}")
-    for k, w in enumerate(p.dropouts):
-        _require(len(w) == 2 and _finite(w) and w[1] > w[0], where, f"perception.dropouts[{k}]",
-                 "must be [start, end] with end > start")
+    _validate_perception_kind_and_faults(p, where)
     _require(p.stale_timeout_s > p.latency_s + 1.0 / p.rate_hz, where,
              "perception.stale_timeout_s",
              "must exceed latency_s + 1/rate_hz, or every measurement would be stale")
+    _validate_cameras_and_tracker(p, where)
     sf = s.safety
     try:
         sf.danger_params()

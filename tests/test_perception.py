@@ -1,4 +1,5 @@
-"""SpherePerception: rate, latency, noise, inflation, velocity estimate, dropouts."""
+"""SpherePerception: rate, latency, noise, inflation, velocity estimate (the tracker), and the
+faults of the truth kind (dropouts, drop_probability, frozen, invalid, latency spikes)."""
 
 from __future__ import annotations
 
@@ -110,6 +111,41 @@ def test_manual_stepping_with_forced_events():
     np.testing.assert_allclose(out.v_WC, [[1.0, 0, 0]], atol=1e-9)
 
 
+def test_manual_stepping_back_in_time_starts_again():
+    perception = SpherePerception(PerceptionConfig(rate_hz=100.0))
+    context = perception.CreateDefaultContext()
+    script = _constant_velocity([[0, 0, 0]], [[1.0, 0, 0]])
+    for t in (0.0, 0.01, 0.02, 0.005):
+        context.SetTime(t)
+        perception.true_spheres_input.FixValue(context, script(t))
+        perception.ExecuteForcedEvents(context)
+    out = perception.perceived_spheres_output.Eval(context)
+    assert out.stamp == pytest.approx(0.005)
+    np.testing.assert_array_equal(out.v_WC, 0.0)  # a first sample again
+    assert len(perception.get_state(context).samples) == 1
+
+
+def test_obstacles_leaving_the_input_leave_the_output():
+    both = _constant_velocity([[0, 0, 0], [0, 1, 0]], [[1.0, 0, 0], [0, 1.0, 0]])
+
+    def script(t):
+        s = both(t)
+        if 0.0095 < t < 0.0195:
+            return SphereSet(s.p_WC[:1], s.radii[:1], s.v_WC[:1], s.obstacle_ids[:1], t)
+        if 0.0295 < t < 0.0395:
+            return SphereSet.empty(t)
+        return s
+
+    rig = _Rig(PerceptionConfig(rate_hz=1000.0), script=script)
+    out = rig.at(0.0155)
+    np.testing.assert_array_equal(out.obstacle_ids, [0])
+    np.testing.assert_allclose(out.v_WC, [[1.0, 0, 0]], atol=1e-9)
+    out = rig.at(0.0255)  # obstacle 1 back after 10 ms: its track differences over the gap
+    np.testing.assert_allclose(out.v_WC, [[1.0, 0, 0], [0, 1.0, 0]], atol=1e-9)
+    assert len(rig.at(0.0355)) == 0  # the truth is empty: so is the output
+    np.testing.assert_allclose(rig.at(0.0405).v_WC, [[1.0, 0, 0], [0, 1.0, 0]], atol=1e-9)
+
+
 def test_rate_holds_the_sample_between_ticks():
     rig = _Rig(PerceptionConfig(rate_hz=100.0), humans=[MOVING])
     truth = rig.source.true_spheres_at
@@ -161,7 +197,7 @@ def test_noise_statistics_and_determinism():
     # Another run with the same seed is identical, another seed differs.
     again = _Rig(config, humans=humans)
     np.testing.assert_array_equal(again.at(0.0205).p_WC, rig.perception.measure(
-        truth, 0.02, 20, None).p_WC)
+        truth, 0.02, 20)[0].p_WC)
     other = _Rig(PerceptionConfig(rate_hz=1000.0, noise_std_m=std, seed=seed + 1),
                  humans=humans)
     assert not np.allclose(other.at(0.0205).p_WC, again.at(0.0205).p_WC)
@@ -204,7 +240,7 @@ def test_velocity_estimate_ignores_true_velocities():
     np.testing.assert_allclose(rig.at(0.01).v_WC, [[1.0, 0.0, 0.0]], atol=1e-9)
 
 
-def test_a_change_of_spheres_resets_the_velocity():
+def test_a_new_obstacle_starts_at_rest_and_the_others_keep_their_velocity():
     one = _constant_velocity([[0, 0, 0]], [[1.0, 0, 0]])
     two = _constant_velocity([[0, 0, 0], [0, 1, 0]], [[1.0, 0, 0], [0, 1.0, 0]])
 
@@ -215,8 +251,52 @@ def test_a_change_of_spheres_resets_the_velocity():
     np.testing.assert_allclose(rig.at(0.0495).v_WC, [[1.0, 0, 0]], atol=1e-9)
     out = rig.at(0.0505)
     assert len(out) == 2
-    np.testing.assert_array_equal(out.v_WC, 0.0)
+    np.testing.assert_allclose(out.v_WC, [[1.0, 0, 0], [0, 0, 0]], atol=1e-9)
+    assert (out.v_WC[1] == 0.0).all()
     np.testing.assert_allclose(rig.at(0.0515).v_WC, [[1.0, 0, 0], [0, 1.0, 0]], atol=1e-9)
+
+
+def test_reordered_spheres_in_a_static_scene_have_zero_velocity():
+    """The issue's failure: the old differencing of sphere i with sphere i of the last
+    sample gave |c_a - c_b| * 1 kHz (here 1000 m/s) when the source lists its spheres in
+    another order; the tracker pairs spheres by position."""
+    p = np.array([[0.0, 0, 0], [1.0, 0, 0], [0, 1.0, 0], [0, 0, 1.0], [2.0, 0, 0]])
+    ids = np.array([0, 0, 1, 1, 2])
+
+    def script(t):
+        order = np.random.default_rng(round(t * 1000)).permutation(5)
+        return SphereSet(p[order], np.full(5, 0.1), np.zeros((5, 3)), ids[order], t)
+
+    rig = _Rig(PerceptionConfig(rate_hz=1000.0), script=script)
+    for t in (0.0105, 0.0205, 0.0305):
+        out = rig.at(t)
+        np.testing.assert_array_equal(out.v_WC, 0.0)
+        np.testing.assert_array_equal(out.p_WC, script(out.stamp).p_WC)  # input order kept
+
+
+def test_velocities_equal_the_plain_differencing_on_a_person_stream():
+    """crs_two_people's two people (76 spheres, 1 kHz), with 2 mm noise and a velocity
+    filter: the sample's velocities are bit for bit the old differencing of the same
+    noisy centres (its formula copied here as the reference)."""
+    from drake_safety.scenario import LoadScenario
+
+    s = LoadScenario("crs_two_people")
+    source = HumanBodies(s.humans, None, people=s.people)
+    tau = 0.02
+    per = SpherePerception(PerceptionConfig(noise_std_m=0.002, velocity_filter_s=tau, seed=5))
+    state, previous = None, None
+    for k in range(600, 1100):
+        t = k * 1e-3
+        sample, state = per.measure(source.true_spheres_at(t), t, k, state)
+        v = np.zeros_like(sample.p_WC)
+        if previous is not None:  # the reference: SpherePerception.measure before issue #9
+            h = t - previous.stamp
+            v = (sample.p_WC - previous.p_WC) / h
+            alpha = h / (tau + h)
+            v = previous.v_WC + alpha * (v - previous.v_WC)
+        np.testing.assert_array_equal(sample.v_WC, v)
+        previous = sample
+    assert len(sample) == 76 and np.abs(sample.v_WC).max() > 0.1
 
 
 def test_dropout_makes_the_stamp_age():
@@ -270,17 +350,16 @@ def test_invalid_config(field, value):
 
 def test_velocity_filter_reduces_noise_and_tracks_constant_velocity():
     """A low-pass on the differenced velocities: less noise, same mean for a steady motion."""
-    from drake_safety.core.spheres import SphereSet
 
     def run(tau):
         cfg = PerceptionConfig(noise_std_m=0.005, velocity_filter_s=tau, seed=3)
         per = SpherePerception(cfg)
-        previous, vs = None, []
+        state, vs = None, []
         for k in range(2000):
             t = k * 1e-3
             truth = SphereSet([[0.5 * t, 0.0, 0.0]], [0.1], [[0.5, 0.0, 0.0]], [0], stamp=t)
-            previous = per.measure(truth, t, k, previous)
-            vs.append(previous.v_WC[0, 0])
+            sample, state = per.measure(truth, t, k, state)
+            vs.append(sample.v_WC[0, 0])
         return np.array(vs[1000:])
 
     raw, filtered = run(0.0), run(0.05)
@@ -290,14 +369,111 @@ def test_velocity_filter_reduces_noise_and_tracks_constant_velocity():
 
 def test_corrupt_truth_is_passed_on_as_a_problem_not_raised():
     """NaN in the measured scene must reach the safety planner as SphereSet.problems()
-    (a controlled stop), not raise inside a Drake event; the next good sample is clean."""
-    per = SpherePerception(PerceptionConfig(velocity_filter_s=0.05))
+    (a controlled stop), not raise inside a Drake event; it is not fed to the tracker, so
+    the next good sample differences against the last good one, over the gap."""
+    per = SpherePerception(PerceptionConfig(velocity_filter_s=0.0))
     good = SphereSet([[1.0, 0.0, 0.0]], [0.1], [[0.0, 0.0, 0.0]], [0], stamp=0.0)
     bad = SphereSet([[np.nan, 0.0, 0.0]], [0.1], [[0.0, 0.0, 0.0]], [0], stamp=0.001,
                     validate=False)
-    first = per.measure(good, 0.0, 0, None)
-    corrupt = per.measure(bad, 0.001, 1, first)
-    assert corrupt.problems()
-    after = per.measure(good, 0.002, 2, corrupt)
+    later = SphereSet([[1.004, 0.0, 0.0]], [0.1], [[0.0, 0.0, 0.0]], [0], stamp=0.002)
+    first, state = per.measure(good, 0.0, 0)
+    corrupt, after_corrupt = per.measure(bad, 0.001, 1, state)
+    assert corrupt.problems() and np.isnan(corrupt.v_WC).all()
+    assert after_corrupt is state
+    after, _ = per.measure(later, 0.002, 2, after_corrupt)
     assert not after.problems()
-    assert np.all(after.v_WC == 0.0)  # no differencing against the corrupt sample
+    np.testing.assert_allclose(after.v_WC, [[2.0, 0.0, 0.0]])  # 4 mm over 2 ms
+    negative = SphereSet([[1.0, 0.0, 0.0]], [-0.1], [[0.0, 0.0, 0.0]], [0], validate=False)
+    assert per.measure(negative, 0.003, 3, state)[0].problems()
+
+
+# ------------------------------------------------------------------------------------ faults
+
+
+def test_drop_probability_loses_samples_reproducibly():
+    config = PerceptionConfig(rate_hz=1000.0, drop_probability=0.3, noise_std_m=0.001, seed=7)
+    rig = _Rig(config, script=_constant_velocity([[0, 0, 0]], [[1.0, 0, 0]]))
+    per = rig.perception
+    stamps = [rig.at(0.001 * k + 0.0005).stamp for k in range(1, 400)]
+    dropped = [per.fault_at(0.001 * k, k) == "drop" for k in range(400)]
+    # the output after a tick is that tick's sample unless it was lost (then an older one)
+    kept = [k for k in range(400) if not dropped[k]]
+    for k, stamp in zip(range(1, 400), stamps, strict=True):
+        expected = max((j for j in kept if j <= k), default=None)
+        assert stamp == (NO_SAMPLE_STAMP if expected is None
+                         else pytest.approx(0.001 * expected, abs=1e-12))
+    assert np.mean(dropped) == pytest.approx(0.3, abs=0.07)
+    # the decision is the documented stream, apart from the noise's
+    expected = [np.random.default_rng(np.random.SeedSequence([7, k], spawn_key=(1,))).random()
+                < 0.3 for k in range(400)]
+    assert dropped == expected
+    out = rig.at(0.4005)
+    # noise unchanged by the drops: default_rng([seed, tick]) as without them
+    noise = np.random.default_rng([7, round(out.stamp * 1000)]).normal(0.0, 0.001, (1, 3))
+    np.testing.assert_allclose(out.p_WC - [[out.stamp, 0, 0]], noise, atol=1e-12)
+
+
+def test_frozen_window_repeats_the_last_sample_and_the_stamp_ages():
+    config = PerceptionConfig(rate_hz=1000.0, frozen=[[0.02, 0.05]])
+    rig = _Rig(config, script=_constant_velocity([[0, 0, 0]], [[2.0, 0, 0]]))
+    before = rig.at(0.0195)
+    for t in (0.0205, 0.035, 0.0495):
+        out = rig.at(t)
+        assert out is before or (out.stamp == before.stamp
+                                 and np.array_equal(out.p_WC, before.p_WC))
+        assert t - out.stamp > 0.0  # ages
+    out = rig.at(0.0505)
+    assert out.stamp == pytest.approx(0.05)
+    np.testing.assert_allclose(out.v_WC, [[2.0, 0, 0]], atol=1e-9)  # over the gap
+    assert rig.perception.fault_at(0.02, 20) == "frozen"
+    assert rig.perception.fault_at(0.05, 50) is None
+
+
+def test_invalid_window_delivers_nan_sets_then_recovers():
+    config = PerceptionConfig(rate_hz=1000.0, latency_s=0.002, invalid=[[0.02, 0.03]])
+    rig = _Rig(config, script=_constant_velocity([[0, 0, 0], [0, 1, 0]], [[2.0, 0, 0]] * 2))
+    assert not rig.at(0.0215).problems()  # the sample of 0.019 (latency 2 ms)
+    for t in (0.0225, 0.0265, 0.0315):
+        out = rig.at(t)
+        assert out.problems() and np.isnan(out.p_WC).all() and np.isnan(out.v_WC).all()
+        assert out.stamp == pytest.approx(np.floor((t - 0.002) * 1000) / 1000)
+        np.testing.assert_array_equal(out.obstacle_ids, [0, 1])
+    out = rig.at(0.0325)  # the sample of 0.030
+    assert not out.problems() and out.stamp == pytest.approx(0.030)
+    np.testing.assert_allclose(out.v_WC, [[2.0, 0, 0]] * 2, atol=1e-9)  # 0.019 -> 0.030
+
+
+def test_latency_spike_delays_the_samples_of_its_window():
+    config = PerceptionConfig(rate_hz=1000.0, latency_s=0.001,
+                              latency_spikes=[[0.02, 0.04, 0.015]])
+    rig = _Rig(config, script=_constant_velocity([[0, 0, 0]], [[1.0, 0, 0]]))
+    per = rig.perception
+    assert per.delivery_delay(0.025) == pytest.approx(0.016)
+    assert per.delivery_delay(0.04) == pytest.approx(0.001)
+    for t, stamp in ((0.0205, 0.019), (0.0345, 0.019),  # the spiked samples are on the way
+                     (0.0365, 0.020), (0.0375, 0.021),  # 0.020 + 0.016 = 0.036
+                     (0.0405, 0.024),
+                     # after the window: no spike, and the newest stamp supersedes the
+                     # spiked samples still on the way
+                     (0.0415, 0.040), (0.0455, 0.044)):
+        out = rig.at(t)
+        assert out.stamp == pytest.approx(stamp, abs=1e-12), t
+        np.testing.assert_allclose(out.p_WC, [[stamp, 0, 0]], atol=1e-12)
+        np.testing.assert_allclose(out.v_WC, [[1.0, 0, 0]], atol=1e-9)
+
+
+def test_zero_frames_and_the_camera_kind_are_refused():
+    with pytest.raises(ValueError, match="zero_frames"):
+        SpherePerception(PerceptionConfig(zero_frames=[[1.0, 2.0]]))
+    with pytest.raises(ValueError, match="kind"):
+        SpherePerception(PerceptionConfig(kind="camera"))
+
+
+@pytest.mark.parametrize("field, value", [
+    ("drop_probability", 1.0), ("drop_probability", -0.1), ("frozen", [[1.0, 0.5]]),
+    ("invalid", [[1.0]]), ("latency_spikes", [[1.0, 2.0]]),
+    ("latency_spikes", [[1.0, 2.0, -0.1]]), ("velocity_filter_s", -1.0),
+])
+def test_invalid_fault_config(field, value):
+    with pytest.raises(ValueError, match=field):
+        SpherePerception(PerceptionConfig(**{field: value}))

@@ -567,6 +567,7 @@ def test_nan_measured_state_is_a_fault_and_a_controlled_stop(arm, reference):
     rig.tick()
     assert rig.mode == Mode.FAULT
     assert rig.status("faults") == 1 and rig.status("fault_active") == 1
+    assert rig.status("fault_kind") == 4  # FAULT_INVALID_STATE only
     # one eq (10) step from the last command (the measured state is unusable)
     expected, F = _stop_tick(reference, MOVING_ROWS[2])
     np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
@@ -653,10 +654,14 @@ def test_fault_from_nominal_stops_from_the_measured_state(arm, reference, bad):
     rig.tick(5)
     assert rig.mode == Mode.NOMINAL
     np.testing.assert_array_equal(rig.commanded, MOVING_ROWS[4])
-    rig.set(obstacles=bad(rig))
+    obstacles = bad(rig)
+    rig.set(obstacles=obstacles)
     rig.tick()
     assert rig.mode == Mode.FAULT
     assert rig.status("faults") == 1 and rig.status("fault_active") == 1
+    # fault_kind: 1 stale perception, 2 invalid perception; the stamp the tick used
+    assert rig.status("fault_kind") == (1 if bad is _stale else 2)
+    assert rig.status("perception_stamp") == obstacles.stamp
     expected, F = _stop_tick(reference, measured)
     np.testing.assert_allclose(rig.commanded, expected, rtol=0, atol=1e-12)
     np.testing.assert_allclose(rig.forces, F, rtol=1e-12)
@@ -677,6 +682,7 @@ def test_stale_perception_is_a_fault_then_fresh_data_recovers(arm, reference):
               stale_timeout=0.01)
     rig.tick(11)  # ticks at 0 .. 0.010 s: the data is at most 10 ms old
     assert rig.mode == Mode.NOMINAL and rig.status("faults") == 0
+    assert rig.status("fault_kind") == 0
     rig.tick()  # t = 0.011 s: 11 ms > 10 ms
     assert rig.mode == Mode.FAULT
     assert rig.status("faults") == 1 and rig.status("fault_active") == 1
@@ -1223,27 +1229,29 @@ def test_ports_have_the_documented_names_and_values(arm):
 
 
 def test_state_layout_by_hand():
-    """commanded (2n) | forces (n) | mode (1) | status (12) | planned (2n) | two summaries
+    """commanded (2n) | forces (n) | mode (1) | status (14) | planned (2n) | two summaries
     (2 + 2K each); K defaults to 1 and is at least 1."""
-    assert len(STATUS_FIELDS) == 12
-    assert SafetyPlanner.state_layout(3) == (6, 3, 1, 12, 6, 4, 4)
-    assert SafetyPlanner.state_layout(3, 0) == (6, 3, 1, 12, 6, 4, 4)
-    assert SafetyPlanner.state_layout(2, 3) == (4, 2, 1, 12, 4, 8, 8)
+    assert len(STATUS_FIELDS) == 14
+    assert STATUS_FIELDS[-2:] == ("fault_kind", "perception_stamp")
+    assert SafetyPlanner.state_layout(3) == (6, 3, 1, 14, 6, 4, 4)
+    assert SafetyPlanner.state_layout(3, 0) == (6, 3, 1, 14, 6, 4, 4)
+    assert SafetyPlanner.state_layout(2, 3) == (4, 2, 1, 14, 4, 8, 8)
 
 
 def test_split_state_and_split_summary_by_hand(arm):
     planner = _build(arm, num_obstacles=2)
-    x = np.arange(40.0)  # 6 + 3 + 1 + 12 + 6 + 6 + 6
+    x = np.arange(42.0)  # 6 + 3 + 1 + 14 + 6 + 6 + 6
     parts = planner.split_state(x)
     assert list(parts) == list(SafetyPlanner.LAYOUT_NAMES)
     np.testing.assert_array_equal(parts["commanded_state"], np.arange(0, 6))
     np.testing.assert_array_equal(parts["virtual_forces"], np.arange(6, 9))
     np.testing.assert_array_equal(parts["mode"], [9])
-    np.testing.assert_array_equal(parts["status"], np.arange(10, 22))
-    np.testing.assert_array_equal(parts["planned_state"], np.arange(22, 28))
-    np.testing.assert_array_equal(parts["measured_summary"], np.arange(28, 34))
-    np.testing.assert_array_equal(parts["planned_summary"], np.arange(34, 40))
+    np.testing.assert_array_equal(parts["status"], np.arange(10, 24))
+    np.testing.assert_array_equal(parts["planned_state"], np.arange(24, 30))
+    np.testing.assert_array_equal(parts["measured_summary"], np.arange(30, 36))
+    np.testing.assert_array_equal(parts["planned_summary"], np.arange(36, 42))
     assert SafetyPlanner.status_field(parts["status"], "plan_id") == 20
+    assert SafetyPlanner.status_field(parts["status"], "perception_stamp") == 23
     # a summary with K = 3: [max DI, min distance, DI per obstacle, region per obstacle]
     summary = SafetyPlanner.split_summary([0.9, 0.12, 0.9, 0.0, 0.4, 3, -1, 7])
     np.testing.assert_array_equal(summary["max_danger_index"], [0.9])

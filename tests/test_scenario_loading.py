@@ -84,6 +84,87 @@ def test_bad_values_name_the_field(text, field):
     assert field in str(e.value)
 
 
+CAMERA = "perception: {kind: camera, stale_timeout_s: 0.2, cameras: [%s]}"
+
+
+@pytest.mark.parametrize("text, field, words", [
+    ("perception: {kind: lidar}", "perception.kind", "'truth' or 'camera'"),
+    ("perception: {drop_probability: 1.0}", "perception.drop_probability", "[0, 1)"),
+    ("perception: {drop_probability: -0.1}", "perception.drop_probability", "[0, 1)"),
+    ("perception: {frozen: [[2, 1]]}", "perception.frozen[0]", "end > start"),
+    ("perception: {invalid: [[0, .inf]]}", "perception.invalid[0]", "end > start"),
+    ("perception: {invalid: [[1]]}", "perception.invalid[0]", "[start, end]"),
+    ("perception: {dropouts: [[0, 1], [3, 3]]}", "perception.dropouts[1]", "end > start"),
+    ("perception: {latency_spikes: [[0, 1]]}", "perception.latency_spikes[0]", "extra_s"),
+    ("perception: {latency_spikes: [[0, 1, -0.1]]}", "perception.latency_spikes[0]",
+     "extra_s >= 0"),
+    ("perception: {latency_spikes: [[1, 0, 0.1]]}", "perception.latency_spikes[0]",
+     "end > start"),
+    ("perception: {zero_frames: [[0, 1]]}", "perception.zero_frames", "'camera' only"),
+    ("perception: {kind: camera, stale_timeout_s: 0.2}", "perception.cameras",
+     "at least one camera"),
+    (CAMERA % "{width: 4}", "perception.cameras[0].width", ">= 8"),
+    (CAMERA % "{height: 7}", "perception.cameras[0].height", ">= 8"),
+    (CAMERA % "{fov_y_deg: 180}", "perception.cameras[0].fov_y_deg", "(0, 180)"),
+    (CAMERA % "{fov_y_deg: 0}", "perception.cameras[0].fov_y_deg", "(0, 180)"),
+    (CAMERA % "{min_depth_m: 0}", "perception.cameras[0].min_depth_m", "> 0"),
+    (CAMERA % "{min_depth_m: 2, max_depth_m: 1}", "perception.cameras[0].max_depth_m",
+     "> min_depth_m"),
+    (CAMERA % "{fps: 0}", "perception.cameras[0].fps", "> 0"),
+    (CAMERA % "{noise: {baseline_m: 0}}", "perception.cameras[0].noise.baseline_m", "> 0"),
+    (CAMERA % "{noise: {sigma_disparity_px: -1}}",
+     "perception.cameras[0].noise.sigma_disparity_px", ">= 0"),
+    (CAMERA % "{noise: {hole_fraction: 1.0}}", "perception.cameras[0].noise.hole_fraction",
+     "[0, 1)"),
+    (CAMERA % "{noise: {seed: -1}}", "perception.cameras[0].noise.seed", ">= 0"),
+    (CAMERA % "{position: [0, 0]}", "perception.cameras[0].position", "3-vector"),
+    (CAMERA % "{position: [1, 1, 1], look_at: [1, 1, 1]}", "perception.cameras[0].look_at",
+     "differ"),
+    (CAMERA % "{name: a}, {name: a}", "perception.cameras[1].name", "unique"),
+    ("perception: {pipeline: {latency_s: -0.01}}", "perception.pipeline.latency_s", ">= 0"),
+    ("perception: {pipeline: {background_frames: 0}}", "perception.pipeline.background_frames",
+     ">= 1"),
+    ("perception: {pipeline: {background_tolerance_m: 0}}",
+     "perception.pipeline.background_tolerance_m", "> 0"),
+    ("perception: {pipeline: {robot_margin_m: -0.1}}", "perception.pipeline.robot_margin_m",
+     ">= 0"),
+    ("perception: {pipeline: {voxel_size_m: 0}}", "perception.pipeline.voxel_size_m", "> 0"),
+    ("perception: {pipeline: {min_cluster_points: 0}}",
+     "perception.pipeline.min_cluster_points", ">= 1"),
+    ("perception: {pipeline: {unseen_depth_m: -1}}", "perception.pipeline.unseen_depth_m",
+     ">= 0"),
+    ("perception: {pipeline: {radius_margin_m: -1}}", "perception.pipeline.radius_margin_m",
+     ">= 0"),
+    ("perception: {pipeline: {pixel_stride: 0}}", "perception.pipeline.pixel_stride", ">= 1"),
+    ("perception: {tracker: {process_noise: 0}}", "perception.tracker.process_noise", "> 0"),
+    ("perception: {tracker: {measurement_noise_m: 0}}",
+     "perception.tracker.measurement_noise_m", "> 0"),
+    ("perception: {tracker: {gate_m: -1}}", "perception.tracker.gate_m", "> 0"),
+    ("perception: {tracker: {track_timeout_s: 0}}", "perception.tracker.track_timeout_s",
+     "> 0"),
+    ("perception: {tracker: {unseen_growth_m_s: -1}}", "perception.tracker.unseen_growth_m_s",
+     ">= 0"),
+    # 0.09 s pipeline latency + 1/30 s frame interval of the slowest camera = 0.123 s
+    ("perception: {kind: camera, stale_timeout_s: 0.12, cameras: [{name: a, fps: 60}, "
+     "{name: b, fps: 30}]}",
+     "perception.stale_timeout_s", "slowest camera (0.1233 s), or every frame would be stale"),
+])
+def test_bad_perception_values_name_the_field(text, field, words):
+    with pytest.raises(ScenarioError, match=r"<data>") as e:
+        LoadScenario(data=text)
+    assert f"{field} " in str(e.value) and words in str(e.value), str(e.value)
+
+
+def test_good_perception_configs_load():
+    s = LoadScenario(data=CAMERA % "{name: front}, {name: side, fps: 60}")
+    assert s.perception.kind == "camera" and [c.fps for c in s.perception.cameras] == [30, 60]
+    s = LoadScenario(data="perception: {kind: camera, stale_timeout_s: 0.124, cameras: [{}]}")
+    assert s.perception.stale_timeout_s == 0.124
+    s = LoadScenario(data="perception: {drop_probability: 0.5, frozen: [[1, 2]], invalid: "
+                          "[[3, 4]], latency_spikes: [[5, 6, 0]]}")
+    assert s.perception.latency_spikes == [[5.0, 6.0, 0.0]]
+
+
 def test_exponent_floats_are_numbers():
     """YAML 1.2 floats: PyYAML alone reads 1e-3 as a string."""
     s = LoadScenario(data="safety: {min_distance_gradient: 1e-4}\nsimulation: {time_step: 5e-4}",

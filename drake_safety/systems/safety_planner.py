@@ -67,8 +67,14 @@ from drake_safety.systems.replanner import NoRequest
 STATUS_FIELDS = (
     "replan_requests", "evasive_onsets", "faults", "goal_unreachable", "max_di",
     "fault_active", "replans_executed", "replans_rejected", "replans_timed_out",
-    "awaiting_plan", "plan_id", "plan_complete",
+    "awaiting_plan", "plan_id", "plan_complete", "fault_kind", "perception_stamp",
 )
+#: ``fault_kind`` bits: why this tick is a fault (0: it is not).
+FAULT_STALE_PERCEPTION, FAULT_INVALID_PERCEPTION, FAULT_INVALID_STATE = 1, 2, 4
+#: The ``fault_kind`` bits by name, for summaries.
+FAULT_KIND_NAMES = {FAULT_STALE_PERCEPTION: "stale perception",
+                    FAULT_INVALID_PERCEPTION: "invalid perception",
+                    FAULT_INVALID_STATE: "invalid robot state or plan"}
 _STATUS = {name: k for k, name in enumerate(STATUS_FIELDS)}
 #: An answered plan must start within this of the commanded configuration [rad] (the arm
 #: holds at rest while it waits: it moves far less) ...
@@ -279,6 +285,17 @@ class SafetyPlanner(LeafSystem):
             reasons.append(f"perception is stale ({t - obstacles.stamp:.3f} s old)")
         return tuple(reasons)
 
+    def _fault_kind(self, t, obstacles, reasons) -> int:
+        """The ``fault_kind`` bits of this tick's fault reasons (0 with none)."""
+        if not reasons:
+            return 0
+        stale = t - obstacles.stamp > self._stale_timeout + 1e-9
+        invalid = bool(obstacles._problems)  # noqa: SLF001 - computed once per set
+        kind = FAULT_STALE_PERCEPTION * stale + FAULT_INVALID_PERCEPTION * invalid
+        if len(reasons) > stale + (len(obstacles._problems) if invalid else 0):  # noqa: SLF001
+            kind |= FAULT_INVALID_STATE
+        return kind
+
     def _evasive_step(self, q_c, v_c, report, M):
         """One tick of the safety trajectory from the commanded state (eqs 7, 8, 10): the
         compiled ``kernels.evasive_step`` (virtual_force.py's functions are its reference)."""
@@ -380,7 +397,8 @@ class SafetyPlanner(LeafSystem):
         status[:] = (c.replan_requests, c.evasive_onsets, c.faults, modes.goal_unreachable,
                      acted.max_di if acted is not None else 0.0, modes.fault_active,
                      c.replans_executed, c.replans_rejected, c.replans_timed_out,
-                     modes.pending is not None, plan.plan_id, plan.complete(t))
+                     modes.pending is not None, plan.plan_id, plan.complete(t),
+                     self._fault_kind(t, obstacles, reasons), obstacles.stamp)
         x[:n], x[n:2 * n], x[o[1]:o[2]] = q_c, v_c, force
         x[o[2]] = modes.mode
         x[o[4]:o[5]] = plan.state(t)

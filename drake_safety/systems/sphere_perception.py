@@ -1,31 +1,66 @@
-"""SpherePerception: what the robot knows of the obstacles (rate, latency, noise, dropouts).
+"""SpherePerception: what the robot knows of the obstacles (rate, latency, noise, faults).
 
-A simple perception model between the ground truth (``HumanBodies.true_spheres``) and the safety
-system. It samples its input periodically; each sample is
+The "truth" perception kind: a simple perception model between the ground truth
+(``HumanBodies.true_spheres``) and the safety system. It samples its input periodically; each
+sample is
 
 * centres + Gaussian noise (std ``noise_std_m`` per axis), drawn from
   ``np.random.default_rng([seed, k])`` with k the index of the sampling tick
   (``k = floor(t / sample_period)``), so a run is reproducible and the noise at a tick does not
   depend on what happened before it (dropouts, start time);
 * radii + ``radius_inflation_m``;
-* velocities estimated by differencing the sample's own noisy centres with the previous sample's,
-  over the time between the two samples (the true velocities are never read). The estimate is
-  zero on the first sample and whenever the spheres change (count or obstacle ids differ);
+* velocities from a ``PersonTracker`` (perception/tracker.py) with ``per_sphere_velocity``:
+  the sample's spheres are grouped by obstacle id into one ``Detection`` each (hint_id = the
+  obstacle id, so the track ids are the obstacle ids); each sphere is paired with the previous
+  sphere of its obstacle and body region by mutual nearest neighbour and its velocity is the
+  difference of the two (noisy) centres over the time between them (the true velocities are
+  never read). So velocities do not depend on the order or the number of spheres: spheres
+  re-ordered or added in a static scene get 0, not 1000 m/s. With the same spheres in the
+  same order every sample this is exactly the plain differencing (c_k - c_(k-1)) / h. A
+  sphere with no partner (new, or its obstacle's first sample) gets its obstacle's velocity
+  (the mean of the paired spheres' velocities; 0 on the first sample);
 * ``stamp`` = the time the sample was taken.
 
-The output is the newest sample whose stamp is at most ``now - latency_s`` (a time-tolerance of
-``TIME_TOLERANCE_S`` absorbs floating-point round-off of event times). Before such a sample
-exists the output is an empty ``SphereSet`` with stamp ``NO_SAMPLE_STAMP`` (a very old time; a
-SphereSet needs a finite stamp): consumers checking staleness treat it as stale.
+The output lists the sample's spheres in the input's order (an obstacle that leaves the input
+leaves the output: the truth knows; its track is kept for ``tracker.track_timeout_s``, so if
+it returns within that time its velocities difference over the gap).
 
-During a dropout window ``[start, end)`` of ``dropouts`` no sample is taken: the output keeps the
-last one and its stamp ages, which is how stale perception is injected. The first sample after a
-dropout differences against the last one before it (over the whole gap).
+The output is the newest sample whose delivery time, stamp + ``latency_s`` (+ a latency
+spike's extra), is at most ``now`` (a time-tolerance of ``TIME_TOLERANCE_S`` absorbs
+floating-point round-off of event times). Before such a sample exists the output is an empty
+``SphereSet`` with stamp ``NO_SAMPLE_STAMP`` (a very old time; a SphereSet needs a finite
+stamp): consumers checking staleness treat it as stale.
+
+Faults (``PerceptionConfig``; windows are [start, end) in sampling time):
+
+* ``dropouts``: in a window no sample is taken: the output keeps the last one and its stamp
+  ages, which is how stale perception is injected. The first sample after a dropout
+  differences against the last one before it (over the whole gap).
+* ``drop_probability`` p: each sample is lost (as in a dropout) with probability p, decided
+  by the first uniform of ``np.random.default_rng(np.random.SeedSequence([seed, k],
+  spawn_key=(1,)))`` (a stream apart from the noise's), so a run is reproducible.
+* ``frozen``: the sensor repeats its last sample, content and stamp: nothing new arrives, the
+  output keeps the last sample and its stamp ages (at the output the same as a dropout).
+* ``invalid``: the sample's centres and velocities are NaN; it is delivered (after the
+  latency) as an invalid set (``SphereSet.problems()``), which the safety planner treats as
+  a fault at once. The tracker never sees it.
+* ``latency_spikes`` [start, end, extra_s]: samples taken in the window are delivered extra_s
+  later than ``latency_s`` (overlapping spikes: the largest extra). A later sample delivered
+  before them supersedes them (the newest stamp wins).
+* ``zero_frames`` are camera frames: a ValueError for this kind.
+
+Where windows overlap, a dropout wins over a random loss, which wins over frozen, which wins
+over invalid (``fault_at``); a latency spike delays whatever sample is taken.
+
+A corrupt measured scene (NaN or inf centres or radii, negative radii) is passed on the same
+way as an invalid sample (validate=False; the safety planner stops on ``problems()``), never
+raised inside a Drake event, and not fed to the tracker.
 
 The first sample is taken at initialization (``DeclareInitializationUnrestrictedUpdateEvent``), so
 the output is valid at t = 0; the periodic event at the same tick is then skipped. A forced
 event runs the same sampling (``context.SetTime(t); system.ExecuteForcedEvents(context)``), for
-stepping the system by hand; it samples only if t is in a tick not sampled yet.
+stepping the system by hand; it samples only if t is in a tick not sampled yet (a tick before
+the last one sampled restarts the perception state: time went back).
 
 Timing in a Simulator: the sample of tick t_k enters the state by the update at t_k. A system
 whose periodic update runs at the same tick reads the state from before it (Drake's updates at
@@ -47,26 +82,42 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 
-from drake_safety.core.spheres import SphereSet
+from drake_safety.core.spheres import SphereSet, _kernels
+from drake_safety.perception.tracker import Detection, PersonTracker, TrackerState
 from drake_safety.scenario import PerceptionConfig
 
 #: Stamp of the output before any sample is old enough to be delivered [s].
 NO_SAMPLE_STAMP = -1e9
 
-#: Tolerance [s] of the time comparisons (latency and dropouts) against event-time round-off.
+#: Tolerance [s] of the time comparisons (latency and windows) against event-time round-off.
 TIME_TOLERANCE_S = 1e-9
 
 
-def _dropout_windows(dropouts) -> np.ndarray:
-    """The dropout windows as a (D, 2) array of [start, end); raises ValueError if malformed."""
-    windows = [tuple(w) for w in dropouts]
-    if any(len(w) != 2 for w in windows):
-        raise ValueError(f"PerceptionConfig.dropouts must be [start, end] pairs, got {dropouts}")
-    d = np.array(windows, dtype=float).reshape(-1, 2)
-    if not np.isfinite(d).all() or (d[:, 1] <= d[:, 0]).any():
-        raise ValueError(f"PerceptionConfig.dropouts must be finite [start, end] with "
-                         f"end > start, got {dropouts}")
+def _read_only(a: np.ndarray) -> np.ndarray:
+    a.setflags(write=False)
+    return a
+
+
+def _windows(config: PerceptionConfig, name: str, width: int = 2) -> np.ndarray:
+    """A window list of the config as a (D, width) array; raises ValueError if malformed.
+
+    Rows are [start, end) (and extra_s >= 0 for width 3), finite, with end > start."""
+    value = getattr(config, name)
+    form = "[start, end]" if width == 2 else "[start, end, extra_s]"
+    windows = [tuple(w) for w in value]
+    if any(len(w) != width for w in windows):
+        raise ValueError(f"PerceptionConfig.{name} must be {form} lists, got {value}")
+    d = np.array(windows, dtype=float).reshape(-1, width)
+    if not np.isfinite(d).all() or (d[:, 1] <= d[:, 0]).any() or (width == 3
+                                                                    and (d[:, 2] < 0).any()):
+        raise ValueError(f"PerceptionConfig.{name} must be finite {form} with end > start"
+                         + (" and extra_s >= 0" if width == 3 else "") + f", got {value}")
     return d
+
+
+def _in(windows: np.ndarray, t: float) -> np.ndarray:
+    """Which windows [start, end) hold t (bool per row)."""
+    return (t >= windows[:, 0] - TIME_TOLERANCE_S) & (t < windows[:, 1] - TIME_TOLERANCE_S)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -75,12 +126,16 @@ class PerceptionState:
 
     Attributes:
         samples: the samples still needed (for latency), oldest first; the last one is the
-            newest measurement (also the reference for the next velocity estimate).
+            newest measurement.
+        deliver_at: the delivery time of each sample (stamp + latency + spike) [s].
         last_tick: sampling tick index of the newest sample, -1 before the first.
+        tracker: the tracker's state after the newest valid sample.
     """
 
     samples: tuple[SphereSet, ...] = ()
+    deliver_at: tuple[float, ...] = ()
     last_tick: int = -1
+    tracker: TrackerState = dataclasses.field(default_factory=TrackerState)
 
     def __deepcopy__(self, memo):
         # Immutable (frozen dataclass of read-only SphereSets): contexts may share it. This keeps
@@ -89,36 +144,53 @@ class PerceptionState:
 
 
 class SpherePerception(LeafSystem):
-    """Samples a ``SphereSet`` at a rate, with latency, noise, inflation and dropouts.
+    """Samples a ``SphereSet`` at a rate, with latency, noise, inflation and faults.
 
     Input ports:
         true_spheres: ``SphereSet`` (abstract), e.g. ``HumanBodies.true_spheres``.
 
     Output ports:
-        perceived_spheres: ``SphereSet`` (abstract): the newest sample at least ``latency_s``
-            old (see the module docstring).
+        perceived_spheres: ``SphereSet`` (abstract): the newest sample delivered by now (see
+            the module docstring).
     """
 
     def __init__(self, config: PerceptionConfig):
         """
         Args:
-            config: rate, latency, noise, inflation, seed and dropout windows.
+            config: rate, latency, noise, inflation, seed, velocity filter, tracker and the
+                fault windows (``kind`` must be "truth").
 
         Raises:
-            ValueError: A non-positive rate, negative latency/noise/inflation/seed or a malformed
-                dropout window.
+            ValueError: A non-positive rate, negative latency/noise/inflation/seed, a drop
+                probability outside [0, 1), a malformed fault window, zero_frames, another
+                kind, or a bad tracker config (each names the field).
         """
         super().__init__()
+        if config.kind != "truth":
+            raise ValueError(f"PerceptionConfig.kind must be 'truth' for SpherePerception, "
+                             f"got {config.kind!r}")
         for name in ("rate_hz", "latency_s", "noise_std_m", "radius_inflation_m"):
             value = getattr(config, name)
             if not math.isfinite(value) or value < 0 or (name == "rate_hz" and value == 0):
                 raise ValueError(f"PerceptionConfig.{name} is invalid: {value}")
         if config.seed < 0:
             raise ValueError(f"PerceptionConfig.seed must be >= 0, got {config.seed}")
-        dropouts = _dropout_windows(config.dropouts)
+        p = config.drop_probability
+        if not (math.isfinite(p) and 0.0 <= p < 1.0):
+            raise ValueError(f"PerceptionConfig.drop_probability must be in [0, 1), got {p}")
+        if config.zero_frames:
+            raise ValueError("PerceptionConfig.zero_frames are all-zero depth frames: they "
+                             "apply to kind 'camera' only")
         self._config = config
         self._period = 1.0 / config.rate_hz
-        self._dropouts = dropouts
+        self._dropouts = _windows(config, "dropouts")
+        self._frozen = _windows(config, "frozen")
+        self._invalid = _windows(config, "invalid")
+        self._spikes = _windows(config, "latency_spikes", width=3)
+        self._tracker = PersonTracker(config.tracker, per_sphere_velocity=True,
+                                      velocity_filter_s=config.velocity_filter_s)
+        self._groups_cache = None
+        _kernels()  # compile or load the validity kernel now, not inside the first event
 
         self.true_spheres_input = self.DeclareAbstractInputPort(
             "true_spheres", AbstractValue.Make(SphereSet.empty()))
@@ -144,10 +216,30 @@ class SpherePerception(LeafSystem):
 
     def in_dropout(self, t: float) -> bool:
         """Whether t lies in a dropout window [start, end)."""
-        d = self._dropouts
-        if not len(d):
-            return False
-        return bool(((t >= d[:, 0] - TIME_TOLERANCE_S) & (t < d[:, 1] - TIME_TOLERANCE_S)).any())
+        return bool(len(self._dropouts) and _in(self._dropouts, t).any())
+
+    def fault_at(self, t: float, tick: int) -> str | None:
+        """The fault injected at sampling time t (tick index ``tick``): "dropout", "drop"
+        (drop_probability), "frozen", "invalid" (in this order of precedence) or None."""
+        if self.in_dropout(t):
+            return "dropout"
+        p = self._config.drop_probability
+        if p > 0 and self._rng(tick, stream=1).random() < p:
+            return "drop"
+        if len(self._frozen) and _in(self._frozen, t).any():
+            return "frozen"
+        if len(self._invalid) and _in(self._invalid, t).any():
+            return "invalid"
+        return None
+
+    def delivery_delay(self, t: float) -> float:
+        """latency_s plus the largest extra_s of the latency spikes holding t [s]."""
+        extra = 0.0
+        if len(self._spikes):
+            hit = _in(self._spikes, t)
+            if hit.any():
+                extra = float(self._spikes[hit, 2].max())
+        return self._config.latency_s + extra
 
     def get_state(self, context) -> PerceptionState:
         """The perception state in this system's context."""
@@ -156,43 +248,85 @@ class SpherePerception(LeafSystem):
     def _tick(self, t: float) -> int:
         return math.floor(t / self._period + 1e-6)
 
-    def _rng(self, tick: int) -> np.random.Generator:
+    def _rng(self, tick: int, stream: int = 0) -> np.random.Generator:
         entropy = [self._config.seed, tick] if tick >= 0 else [self._config.seed, 0, -tick]
-        return np.random.default_rng(entropy)
+        if stream == 0:
+            return np.random.default_rng(entropy)
+        return np.random.default_rng(np.random.SeedSequence(entropy, spawn_key=(stream,)))
 
     def measure(self, truth: SphereSet, t: float, tick: int,
-                previous: SphereSet | None) -> SphereSet:
+                tracker: TrackerState | None = None) -> tuple[SphereSet, TrackerState]:
         """One sample of ``truth`` taken at time t (tick index ``tick``).
 
         Args:
-            truth: the true spheres.
-            t: the sampling time (the sample's stamp) [s].
+            truth: the true spheres (their velocities are not read).
+            t: the sampling time (the sample's stamp) [s], after the tracker's last stamp.
             tick: the sampling tick index (selects the noise).
-            previous: the previous sample (for the velocity estimate), or None.
+            tracker: the tracker's state after the previous valid sample (None: the start).
+
+        Returns:
+            (the sample, the tracker's state after it). A corrupt scene (NaN or inf centres
+            or radii, negative radii) gives an invalid sample (NaN velocities, problems()
+            set) and the tracker state unchanged.
         """
         cfg = self._config
+        tracker = TrackerState() if tracker is None else tracker
         p_WC = truth.p_WC
         if cfg.noise_std_m > 0 and len(truth):
-            p_WC = p_WC + self._rng(tick).normal(0.0, cfg.noise_std_m, size=p_WC.shape)
-        v_WC = np.zeros_like(p_WC)
-        if (previous is not None and not previous.problems() and len(previous) == len(truth)
-                and np.array_equal(previous.obstacle_ids, truth.obstacle_ids)
-                and t > previous.stamp):
-            h = t - previous.stamp
-            v_WC = (p_WC - previous.p_WC) / h
-            if cfg.velocity_filter_s > 0:  # first-order low-pass, time constant tau
-                alpha = h / (cfg.velocity_filter_s + h)
-                v_WC = previous.v_WC + alpha * (v_WC - previous.v_WC)
-        # validate=False: a corrupt measurement (NaN, inf) is passed on, not raised inside a
-        # Drake event; the safety planner sees it through SphereSet.problems() and stops.
-        radii = truth.radii + cfg.radius_inflation_m if cfg.radius_inflation_m else None
-        return truth.moved(p_WC, v_WC, t, radii=radii)
+            p_WC = _read_only(p_WC + self._rng(tick).normal(0.0, cfg.noise_std_m,
+                                                             size=p_WC.shape))
+        radii = (_read_only(truth.radii + cfg.radius_inflation_m) if cfg.radius_inflation_m
+                 else truth.radii)
+        if not _kernels().spheres_valid(p_WC, radii, p_WC):  # finite, radii >= 0
+            # validate=False: a corrupt measurement is passed on, not raised inside a Drake
+            # event; the safety planner sees it through SphereSet.problems() and stops.
+            return truth.moved(p_WC, np.full(p_WC.shape, np.nan), t, radii=radii), tracker
+        if not len(truth):
+            tracker = self._tracker.advance(tracker, t, ()).state
+            return truth.moved(p_WC, p_WC, t, radii=radii), tracker
+        hints, members = self._groups(truth)
+        regions = truth.regions
+        detections = [Detection.trusted(p_WC[m], radii[m], regions[m], hint)
+                      for hint, m in zip(hints, members, strict=True)]
+        result = self._tracker.advance(tracker, t, detections)
+        tracks = result.tracks
+        if len(members) == 1:
+            v_WC = tracks[0].v_WC
+        elif self._groups_cache[3]:  # consecutive slices: concatenate
+            v_WC = np.concatenate([track.v_WC for track in tracks])
+        else:
+            v_WC = np.empty_like(p_WC)
+            for m, track in zip(members, tracks, strict=True):
+                v_WC[m] = track.v_WC
+        return truth.moved(p_WC, v_WC, t, radii=radii), result.state
 
-    def _delivered_index(self, samples: tuple[SphereSet, ...], now: float) -> int:
-        """Index of the newest sample old enough to be delivered at ``now``, or -1."""
-        cutoff = now - self._config.latency_s + TIME_TOLERANCE_S
-        for i in range(len(samples) - 1, -1, -1):  # newest first: few samples are kept
-            if samples[i].stamp <= cutoff:
+    def _groups(self, truth: SphereSet):
+        """(hint per obstacle, rows per obstacle) of a set's obstacle ids (a slice per
+        obstacle when the ids come in blocks). Cached for the last ids array: a 1 kHz source
+        (``SphereSet.moved``) shares one read-only ids array between its sets."""
+        ids_array = truth.obstacle_ids
+        cached = self._groups_cache
+        if cached is not None and cached[0] is ids_array:
+            return cached[1], cached[2]
+        ids, group = truth.obstacle_groups
+        blocks = len(ids) <= 1 or bool((group[1:] >= group[:-1]).all())
+        if blocks:
+            bounds = np.searchsorted(group, np.arange(len(ids) + 1)).tolist()
+            members = [slice(a, b) for a, b in zip(bounds[:-1], bounds[1:], strict=True)]
+        else:
+            members = [np.flatnonzero(group == k) for k in range(len(ids))]
+        hints = [int(i) if i >= 0 else -1 for i in ids.tolist()]
+        # The array itself is kept (read-only, so its content cannot change under the cache
+        # and its id cannot be reused while it is held).
+        self._groups_cache = (ids_array, hints, members, blocks)
+        return hints, members
+
+    def _delivered_index(self, state: PerceptionState, now: float) -> int:
+        """Index of the newest sample delivered by ``now``, or -1."""
+        cutoff = now + TIME_TOLERANCE_S
+        deliver_at = state.deliver_at
+        for i in range(len(deliver_at) - 1, -1, -1):  # newest first: few samples are kept
+            if deliver_at[i] <= cutoff:
                 return i
         return -1
 
@@ -200,18 +334,36 @@ class SpherePerception(LeafSystem):
         t = context.get_time()
         old = context.get_abstract_state(self._state_index).get_value()
         tick = self._tick(t)
-        if tick == old.last_tick or self.in_dropout(t):
+        if tick == old.last_tick:
             return EventStatus.DidNothing()
+        restart = tick < old.last_tick
+        if restart:  # time went back (manual stepping): start again
+            old = PerceptionState()
+        fault = self.fault_at(t, tick)
+        if fault in ("dropout", "drop", "frozen"):
+            # Nothing new arrives (a frozen sensor repeats its last sample, stamp included,
+            # which adds nothing): the output keeps the last sample and its stamp ages.
+            if not restart:
+                return EventStatus.DidNothing()
+            state.get_mutable_abstract_state(self._state_index).set_value(old)
+            return EventStatus.Succeeded()
         truth = self.true_spheres_input.Eval(context)
-        previous = old.samples[-1] if old.samples else None
-        samples = old.samples + (self.measure(truth, t, tick, previous),)
+        tracker = old.tracker
+        if fault == "invalid":
+            nan = np.full(truth.p_WC.shape, np.nan)
+            radii = truth.radii + self._config.radius_inflation_m
+            sample = truth.moved(nan, nan, t, radii=radii)
+        else:
+            sample, tracker = self.measure(truth, t, tick, tracker)
+        new = PerceptionState(old.samples + (sample,),
+                              old.deliver_at + (t + self.delivery_delay(t),), tick, tracker)
         # Outputs at times >= t never need samples older than the one delivered at t.
-        keep_from = max(self._delivered_index(samples, t), 0)
+        keep_from = max(self._delivered_index(new, t), 0)
         state.get_mutable_abstract_state(self._state_index).set_value(
-            PerceptionState(samples[keep_from:], tick))
+            PerceptionState(new.samples[keep_from:], new.deliver_at[keep_from:], tick, tracker))
         return EventStatus.Succeeded()
 
     def _calc_perceived(self, context, output):
-        samples = self.get_state(context).samples
-        i = self._delivered_index(samples, context.get_time())
-        output.set_value(samples[i] if i >= 0 else SphereSet.empty(NO_SAMPLE_STAMP))
+        state = self.get_state(context)
+        i = self._delivered_index(state, context.get_time())
+        output.set_value(state.samples[i] if i >= 0 else SphereSet.empty(NO_SAMPLE_STAMP))
