@@ -32,7 +32,10 @@ status (SafetyPlanner.STATUS_FIELDS), planner_state, measured_summary, planned_s
 max_di_measured, max_di_planned, obstacle_di (per obstacle, at the measured state),
 obstacle_region (body region of each obstacle's worst point), min_perceived_distance,
 replan_request, plan_answer, human_positions, effort, perceived_spheres, true_spheres,
-measured_report, commanded_report, query_object.
+measured_report, commanded_report, query_object; with ``perception.kind: camera`` also
+point_cloud (CameraPerception's decimated foreground points). The camera kind replaces
+SpherePerception by depth cameras (RgbdSensor, VTK) and CameraPerception (its robot
+self-filter reads the measured state); HumanBodies then always registers its geometry.
 """
 
 from __future__ import annotations
@@ -48,6 +51,7 @@ from drake_safety.bodies.robot_spheres import LoadRobotSpheres, RobotSpheres
 from drake_safety.core import kernels
 from drake_safety.core.virtual_force import VirtualForceParams
 from drake_safety.danger_evaluation import DangerEvaluation
+from drake_safety.perception.depth_camera import AddSampledPoses
 from drake_safety.planning.mode_machine import ModeParams
 from drake_safety.planning.planners import RrtConnectPlanner
 from drake_safety.planning.problem import JointLimits as PlanningJointLimits
@@ -55,6 +59,10 @@ from drake_safety.planning.problem import PathDanger
 from drake_safety.planning.registry import PLANNERS
 from drake_safety.planning.task_plan import ActivePlan, TaskTrajectory
 from drake_safety.scenario import Scenario, ScenarioError, ScenarioSource, ValidateScenario
+from drake_safety.systems.camera_perception import (
+    DISPLAYED_SPHERES_PER_OBSTACLE,
+    AddCameraPerception,
+)
 from drake_safety.systems.human_bodies import HumanBodies
 from drake_safety.systems.replanner import Replanner
 from drake_safety.systems.safety_planner import SafetyPlanner
@@ -202,13 +210,24 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
 
     # People and obstacles are geometry only where something draws or renders them: SceneGraph
     # evaluates every source's poses on every plant step, which a headless run need not pay.
-    humans = add(HumanBodies(scenario.humans, scene_graph if meshcat is not None else None,
+    # The camera perception renders them (perception role), so it always registers them.
+    camera = scenario.perception.kind == "camera"
+    if camera and not scenario.perception.cameras:
+        raise ScenarioError(f"{where}: perception.cameras: kind camera needs a camera")
+    humans = add(HumanBodies(scenario.humans,
+                             scene_graph if (meshcat is not None or camera) else None,
                              people=scenario.people), "human_bodies")
     if humans.source_id() is not None:
-        builder.Connect(humans.geometry_pose_output,
-                        scene_graph.get_source_pose_port(humans.source_id()))
-    perception = add(SpherePerception(scenario.perception), "perception")
-    builder.Connect(humans.true_spheres_output, perception.true_spheres_input)
+        poses = humans.geometry_pose_output
+        if camera:  # one Python pose call per frame, not per plant step (depth_camera.py)
+            poses = AddSampledPoses(builder, humans, scenario.perception.cameras[0].fps)
+        builder.Connect(poses, scene_graph.get_source_pose_port(humans.source_id()))
+    if camera:  # depth cameras -> CameraPerception (systems/camera_perception.py)
+        perception = AddCameraPerception(builder, scenario, scene_graph, evaluation(),
+                                         plant.get_state_output_port(arm), q_lower, q_upper)
+    else:
+        perception = add(SpherePerception(scenario.perception), "perception")
+        builder.Connect(humans.true_spheres_output, perception.true_spheres_input)
 
     n_obstacles = max(humans.num_bodies, 1)
     forces = VirtualForceParams(
@@ -279,14 +298,18 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
         if not scenario.visualization.show_grid:
             meshcat.SetProperty("/Grid", "visible", False)
         vis = add(SafetyVisualizer(
-            meshcat, controller_plant, spheres, num_perceived_spheres=humans.num_spheres,
+            meshcat, controller_plant, spheres, num_perceived_spheres=(
+                DISPLAYED_SPHERES_PER_OBSTACLE * max(humans.num_bodies, 1) if camera
+                else humans.num_spheres),
             num_critical_slots=len(spheres.body_names) * max(humans.num_bodies, 1),
-            threshold=sf.threshold, publish_period=scenario.visualization.publish_period),
-            "safety_visualizer")
+            threshold=sf.threshold, publish_period=scenario.visualization.publish_period,
+            with_point_cloud=camera), "safety_visualizer")
         builder.Connect(perceived, vis.GetInputPort("perceived_spheres"))
         builder.Connect(safety.commanded_report_output, vis.GetInputPort("report"))
         builder.Connect(mode, vis.GetInputPort("mode"))
         builder.Connect(state, vis.GetInputPort("state"))
+        if camera:
+            builder.Connect(perception.point_cloud_output, vis.GetInputPort("point_cloud"))
 
     exports = {
         "measured_state": state,
@@ -313,6 +336,8 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
         "commanded_report": safety.commanded_report_output,
         "query_object": scene_graph.get_query_output_port(),
     }
+    if camera:
+        exports["point_cloud"] = perception.point_cloud_output
     for name, port in exports.items():
         builder.ExportOutput(port, name)
     diagram = builder.Build()

@@ -28,6 +28,7 @@ from drake_safety.clearance import GroundTruth
 from drake_safety.diagram import JointLimits, MakeSafetyDiagram
 from drake_safety.planning.mode_machine import Mode
 from drake_safety.scenario import Scenario
+from drake_safety.systems.camera_perception import FrameLogArrays
 from drake_safety.systems.safety_planner import FAULT_KIND_NAMES, SafetyPlanner
 from drake_safety.systems.sphere_perception import NO_SAMPLE_STAMP
 from drake_safety.world import ArmInstance
@@ -108,6 +109,9 @@ class RunResult:
     diagram: object
     meshcat: object | None = None
     planning_records: tuple = ()
+    #: The camera's frame log (``CameraPerception.frame_log``: one ``FrameRecord`` per frame,
+    #: its stamp, status, detections, spheres, wall time); empty for truth perception.
+    perception_frames: tuple = ()
 
 
 def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = None,
@@ -161,11 +165,14 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
     log["ee_position"] = ToolPositions(station, scenario, log["measured_state"])
     replanner = station.GetSubsystemByName("replanner")
     records = replanner.records(replanner.GetMyContextFromRoot(context))
+    frames = _perception_frame_log(station, context)
+    if frames:  # log.npz keeps every frame's stamp, status and timing
+        log.update(FrameLogArrays(frames))
     summary = Summarize(scenario, log, plant, wall, T, station,
                         truth.closest_contact(log["t"], log["measured_state"],
                                               log["true_distances"]), records,
                         _perception_counts(station, context))
-    return RunResult(scenario, summary, log, diagram, meshcat, records)
+    return RunResult(scenario, summary, log, diagram, meshcat, records, frames)
 
 
 def SplitLogs(station, log: dict) -> None:
@@ -292,6 +299,15 @@ def _time_to_goal(t, q, goal, tolerance: float):
 
 def _finite_or_none(x):
     return None if isinstance(x, float) and not math.isfinite(x) else x
+
+
+def _perception_frame_log(station, context) -> tuple:
+    """The camera's frame records (``CameraPerception.frame_log``), () for truth perception."""
+    if not station.HasSubsystemNamed("perception"):
+        return ()
+    perception = station.GetSubsystemByName("perception")
+    log = getattr(perception, "frame_log", None)
+    return tuple(log(perception.GetMyContextFromRoot(context))) if log else ()
 
 
 def _perception_counts(station, context) -> dict | None:

@@ -211,22 +211,22 @@ def test_a_gated_evaluator_evaluates_only_in_its_modes(plant, spheres):
 def test_the_split_planner_state_gives_each_export_its_slice():
     """The C++ Demultiplexers of planner_state give the PID and the exported ports exactly
     their slices of the planner's state (offsets written out by hand for n = 3, K = 1:
-    commanded 0-5, forces 6-8, mode 9, status 10-21, planned 22-27, measured summary 28-31
-    = [max DI, min distance, DI, region], planned summary 32-35)."""
+    commanded 0-5, forces 6-8, mode 9, status 10-23, planned 24-29, measured summary 30-33
+    = [max DI, min distance, DI, region], planned summary 34-37)."""
     from drake_safety.systems.safety_planner import STATUS_FIELDS, SafetyPlanner
 
     diagram = MakeSafetyDiagram(LoadScenario("planar_pass"))
     context = diagram.CreateDefaultContext()
     safety = diagram.GetSubsystemByName("safety_planner")
-    assert len(STATUS_FIELDS) == 12
-    assert SafetyPlanner.state_layout(3, 1) == (6, 3, 1, 12, 6, 4, 4)
-    x = np.arange(36, dtype=float) * 0.1  # a made-up planner state
+    assert len(STATUS_FIELDS) == 14
+    assert SafetyPlanner.state_layout(3, 1) == (6, 3, 1, 14, 6, 4, 4)
+    x = np.arange(38, dtype=float) * 0.1  # a made-up planner state
     safety.GetMyMutableContextFromRoot(context).SetDiscreteState(x)
     expected = {"commanded_state": x[0:6], "virtual_forces": x[6:9], "mode": x[9:10],
-                "status": x[10:22], "planned_state": x[22:28], "measured_summary": x[28:32],
-                "max_di_measured": x[28:29], "min_perceived_distance": x[29:30],
-                "obstacle_di": x[30:31], "obstacle_region": x[31:32],
-                "planned_summary": x[32:36], "max_di_planned": x[32:33], "planner_state": x}
+                "status": x[10:24], "planned_state": x[24:30], "measured_summary": x[30:34],
+                "max_di_measured": x[30:31], "min_perceived_distance": x[31:32],
+                "obstacle_di": x[32:33], "obstacle_region": x[33:34],
+                "planned_summary": x[34:38], "max_di_planned": x[34:35], "planner_state": x}
     for port, value in expected.items():
         np.testing.assert_array_equal(diagram.GetOutputPort(port).Eval(context), value,
                                       err_msg=port)
@@ -237,7 +237,8 @@ def test_the_split_planner_state_gives_each_export_its_slice():
     for name, value in expected.items():
         if name in parts:
             np.testing.assert_array_equal(parts[name], value)
-    assert SafetyPlanner.status_field(x[10:22], "plan_id") == x[10 + 10]
+    assert SafetyPlanner.status_field(x[10:24], "plan_id") == x[10 + 10]
+    assert SafetyPlanner.status_field(x[10:24], "perception_stamp") == x[10 + 13]
 
 
 def test_the_summary_port_carries_the_four_signals(plant, spheres):

@@ -309,3 +309,18 @@ def test_problems_fast_path_finds_what_the_element_checks_find():
     assert any("regions" in q for q in bad_regions.problems())
     assert any("regions" in q for q in bad_regions.moved(np.ones((2, 3)), np.zeros((2, 3)),
                                                          1.0).problems())
+
+
+def test_sphere_sets_hold_c_ordered_arrays_whatever_they_are_given():
+    """The compiled danger kernels take C-contiguous arrays only: a Fortran-ordered input
+    (e.g. a broadcast velocity) is stored in C order, by the constructor and by ``moved``."""
+    p = np.asfortranarray(np.arange(12.0).reshape(4, 3))
+    v = np.broadcast_to([0.1, 0.2, 0.3], (4, 3)).T.copy().T  # a Fortran-ordered (4, 3)
+    assert not p.flags.c_contiguous and not v.flags.c_contiguous
+    s = SphereSet(p, [0.1] * 4, v, [0, 0, 1, 1], 0.0)
+    moved = s.moved(p + 1.0, np.asfortranarray(v), 1.0)
+    for a in (s.p_WC, s.v_WC, s.radii, moved.p_WC, moved.v_WC):
+        assert a.flags.c_contiguous
+    np.testing.assert_array_equal(s.p_WC, p)
+    np.testing.assert_array_equal(moved.v_WC, v)
+    assert not s.problems() and not moved.problems()

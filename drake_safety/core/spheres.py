@@ -33,7 +33,7 @@ _FALLBACK_U = np.array([0.0, 0.0, 1.0])
 
 
 def _frozen_array(name, value, shape_tail, dtype=float) -> np.ndarray:
-    a = np.array(value, dtype=dtype, copy=True)
+    a = np.array(value, dtype=dtype, copy=True, order="C")  # the compiled kernels need C order
     if a.ndim == 1 and shape_tail == (3,) and a.size == 0:
         a = a.reshape(0, 3)
     if a.shape[1:] != shape_tail or a.ndim != 1 + len(shape_tail):
@@ -138,9 +138,9 @@ class SphereSet:
         are recorded as ``problems()``, never raised, as with ``validate=False``.
         """
         n = self.radii.shape[0]
-        p = np.array(p_WC, dtype=float, copy=True)
-        v = np.array(v_WC, dtype=float, copy=True)
-        r = self.radii if radii is None else np.array(radii, dtype=float, copy=True)
+        p = np.array(p_WC, dtype=float, copy=True, order="C")
+        v = np.array(v_WC, dtype=float, copy=True, order="C")
+        r = self.radii if radii is None else np.array(radii, dtype=float, copy=True, order="C")
         if p.shape != (n, 3) or v.shape != (n, 3) or r.shape != (n,):
             raise ValueError(f"SphereSet.moved: shapes {p.shape}, {v.shape}, {r.shape} do not "
                              f"fit a set of {n} spheres")

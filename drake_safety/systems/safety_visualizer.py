@@ -9,7 +9,9 @@ control rate), at initialization and on ``ForcedPublish`` it draws:
   (:func:`di_colour_index`);
 * the arm "tinted by mode": the robot spheres of every link, drawn as a translucent overlay
   whose colour tells the safety planner's mode (nominal: faint grey, evasive: orange, holding:
-  yellow, fault: red).
+  yellow, fault: red);
+* the camera's point cloud (``perception.kind: camera``; the ``point_cloud`` input, the
+  delivered frame's foreground points with the robot removed), in white.
 
 Meshcat recordings (``meshcat.StartRecording()``) can animate only transforms and properties,
 not object creation or line geometry. So every object is created once (at construction, again if
@@ -25,6 +27,14 @@ someone deletes the prefix) and each publish only calls ``SetTransform`` / ``Set
   link's X_WB, and under it the link's spheres fixed at p_BS, so the world centres are
   p_WS = X_WB * p_BS. Only the current mode's group is visible.
 
+The point cloud is geometry, which a recording cannot change: each new cloud is its own object,
+``safety/point_cloud/<k>``, created when it first arrives (kept at most ``max_cloud_points``
+points, evenly decimated, and at most one new cloud per ``cloud_period`` of simulated time),
+hidden at time 0 and shown from its time until the next cloud's, so the playback shows each
+cloud in its time. After ``max_cloud_objects`` clouds the slots are reused from 0 (the live
+view stays right; a recording longer than ``max_cloud_objects * cloud_period`` shows the newer
+cloud in a reused slot's earlier times). The ``point_cloud`` folder toggles them all.
+
 Transforms and scales live on different nodes (Meshcat's ``set_transform`` resets a node's
 scale), so the two never fight, live or in playback. Unused slots are hidden with
 ``visible = False``.
@@ -38,6 +48,7 @@ Meshcat paths (relative to ``/drake``), with ``prefix`` = "safety" by default::
     safety/arm/<nominal|evasive|holding|fault>          mode group (visible)
     safety/arm/<mode>/<body>              link overlay (pose X_WB)
     safety/arm/<mode>/<body>/<j>          robot sphere j of that link (fixed at p_BS)
+    safety/point_cloud/<k>                camera point cloud k (visible)
 """
 
 from __future__ import annotations
@@ -48,6 +59,7 @@ import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.geometry import Cylinder, Rgba, Sphere
 from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.perception import PointCloud
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from drake_safety.bodies.robot_spheres import RobotSpheres
@@ -81,6 +93,10 @@ LINE_RADIUS_M = 0.006
 
 #: Smallest drawn obstacle-sphere radius [m] (a radius-0 point obstacle stays visible).
 MIN_DRAWN_RADIUS_M = 0.005
+
+#: Colour and point size [m] of the camera's point cloud.
+CLOUD_COLOUR = Rgba(0.95, 0.95, 0.95, 1.0)
+CLOUD_POINT_SIZE_M = 0.012
 
 #: Smallest line length scale [m] (a zero scale would make the node's matrix singular).
 MIN_LINE_LENGTH_M = 1e-4
@@ -142,6 +158,9 @@ class SafetyVisualizer(LeafSystem):
             FAULT colour; unconnected, NOMINAL.
         state: [q; v] of ``plant`` (num_positions + num_velocities); only q is used. With a
             non-finite q or unconnected, the arm overlay is hidden.
+        point_cloud: (only with ``with_point_cloud``) (K, 3) float array (abstract), the
+            camera's points (CameraPerception's ``point_cloud``); unconnected, none is drawn;
+            non-finite points are skipped.
 
     An unconnected ``perceived_spheres`` or ``report`` hides its overlay. Nothing here raises
     on bad input data.
@@ -158,6 +177,10 @@ class SafetyVisualizer(LeafSystem):
         publish_period: the drawing period [s] (> 0).
         prefix: the Meshcat path all overlays live in (relative to ``/drake`` unless it starts
             with "/").
+        with_point_cloud: declare the ``point_cloud`` input and draw the clouds.
+        max_cloud_points: points kept of each cloud (>= 1).
+        cloud_period: at most one new cloud per this much simulated time [s] (>= 0).
+        max_cloud_objects: cloud objects before the slots are reused (>= 1).
 
     Raises:
         ValueError: on a non-finalized plant, unknown bodies or invalid counts/parameters.
@@ -165,7 +188,9 @@ class SafetyVisualizer(LeafSystem):
 
     def __init__(self, meshcat, plant, robot_spheres: RobotSpheres, num_perceived_spheres: int,
                  num_critical_slots: int, threshold: float, publish_period: float = 1 / 30,
-                 prefix: str = "safety"):
+                 prefix: str = "safety", with_point_cloud: bool = False,
+                 max_cloud_points: int = 250, cloud_period: float = 0.1,
+                 max_cloud_objects: int = 1200):
         super().__init__()
         if not plant.is_finalized():
             raise ValueError("SafetyVisualizer needs a finalized MultibodyPlant")
@@ -182,6 +207,12 @@ class SafetyVisualizer(LeafSystem):
         prefix = str(prefix).rstrip("/")
         if not prefix:
             raise ValueError("prefix must be a non-empty Meshcat path")
+        for name, value in (("max_cloud_points", max_cloud_points),
+                            ("max_cloud_objects", max_cloud_objects)):
+            if int(value) != value or value < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {value!r}")
+        if not (math.isfinite(cloud_period) and cloud_period >= 0):
+            raise ValueError(f"cloud_period must be finite and >= 0, got {cloud_period!r}")
 
         self._meshcat = meshcat
         self._plant = plant
@@ -191,6 +222,15 @@ class SafetyVisualizer(LeafSystem):
         self._threshold = float(threshold)
         self._prefix = prefix
         self._nq = plant.num_positions()
+        self._max_cloud_points = int(max_cloud_points)
+        self._cloud_period = float(cloud_period)
+        self._max_cloud_objects = int(max_cloud_objects)
+        # The cloud pool: objects drawn so far, the shown one, the last cloud and its time.
+        # (Drawing state, like the Meshcat scene itself: not part of the simulation state.)
+        self._clouds_drawn = 0
+        self._shown_cloud = None
+        self._last_cloud = None
+        self._last_cloud_time = -math.inf
 
         self._bodies = SphereBodies(plant, robot_spheres)
         self._plant_context = plant.CreateDefaultContext()
@@ -202,6 +242,8 @@ class SafetyVisualizer(LeafSystem):
         self.mode_input = self.DeclareVectorInputPort("mode", 1)
         self.state_input = self.DeclareVectorInputPort(
             "state", plant.num_positions() + plant.num_velocities())
+        self.point_cloud_input = (self.DeclareAbstractInputPort(
+            "point_cloud", AbstractValue.Make(np.zeros((0, 3)))) if with_point_cloud else None)
 
         self.DeclarePeriodicPublishEvent(float(publish_period), 0.0, self._publish)
         self.DeclareInitializationPublishEvent(self._publish)
@@ -233,6 +275,20 @@ class SafetyVisualizer(LeafSystem):
         """Path of one link's overlay node (posed at X_WB) in the group of ``mode``."""
         return f"{self.arm_mode_path(mode)}/{body_name}"
 
+    @property
+    def point_cloud_root(self) -> str:
+        """The folder of every point-cloud object (toggle it to show or hide the clouds)."""
+        return f"{self._prefix}/point_cloud"
+
+    def point_cloud_path(self, k: int) -> str:
+        """Path of point-cloud object k (the k-th cloud drawn, modulo max_cloud_objects)."""
+        return f"{self.point_cloud_root}/{k % self._max_cloud_objects}"
+
+    @property
+    def clouds_drawn(self) -> int:
+        """How many point clouds have been drawn (objects created) so far."""
+        return self._clouds_drawn
+
     # ------------------------------------------------------------------------------- objects
 
     def _create_objects(self) -> None:
@@ -263,11 +319,42 @@ class SafetyVisualizer(LeafSystem):
     def _publish(self, context) -> EventStatus:
         if not self._meshcat.HasPath(self._prefix):  # someone deleted the overlays
             self._create_objects()
+            self._shown_cloud = None
         t = context.get_time()
         self._draw_perceived(context, t)
         self._draw_critical(context, t)
         self._draw_arm(context, t)
+        self._draw_cloud(context, t)
         return EventStatus.Succeeded()
+
+    def _draw_cloud(self, context, t: float) -> None:
+        """A new cloud becomes a new object shown from t; the previous one is hidden at t."""
+        if self.point_cloud_input is None or not self.point_cloud_input.HasValue(context):
+            return
+        points = self.point_cloud_input.Eval(context)
+        if points is self._last_cloud or t < self._last_cloud_time + self._cloud_period - 1e-9:
+            return
+        if self._last_cloud is not None and np.array_equal(points, self._last_cloud):
+            return
+        self._last_cloud = points
+        self._last_cloud_time = t
+        if not (isinstance(points, np.ndarray) and points.ndim == 2 and points.shape[1] == 3):
+            return  # not a cloud: nothing drawn (bad input never raises here)
+        mc = self._meshcat
+        p = np.asarray(points, float)
+        p = p[np.isfinite(p).all(axis=1)]
+        if p.shape[0] > self._max_cloud_points:
+            p = p[np.linspace(0, p.shape[0] - 1, self._max_cloud_points).astype(np.int64)]
+        path = self.point_cloud_path(self._clouds_drawn)
+        cloud = PointCloud(p.shape[0])
+        cloud.mutable_xyzs()[:] = p.T
+        mc.SetObject(path, cloud, CLOUD_POINT_SIZE_M, CLOUD_COLOUR)
+        mc.SetProperty(path, "visible", False, 0.0)  # hidden in playback before its time
+        mc.SetProperty(path, "visible", True, t)
+        if self._shown_cloud is not None and self._shown_cloud != path:
+            mc.SetProperty(self._shown_cloud, "visible", False, t)
+        self._shown_cloud = path
+        self._clouds_drawn += 1
 
     def _draw_perceived(self, context, t: float) -> None:
         mc = self._meshcat

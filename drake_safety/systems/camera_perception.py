@@ -1,0 +1,652 @@
+"""CameraPerception: depth cameras -> tracked person spheres for the safety system (issue #9).
+
+The camera counterpart of ``SpherePerception``, with the same output contract: the newest
+processed frame at least its latency old, stamped with the frame's capture time; before any
+frame is that old, an empty ``SphereSet`` stamped ``NO_SAMPLE_STAMP`` (stale).
+
+One frame, at every tick of the cameras' rate (a periodic unrestricted update; all cameras
+share one ``fps``), for each camera:
+
+1. Fault injection (``PerceptionConfig``): inside a ``dropouts`` window, or with probability
+   ``drop_probability`` (``np.random.default_rng([seed, frame_index, 1 + camera])``), the frame
+   is lost ("dropped"; nothing is rendered). Otherwise the camera renders (``RgbdSensor``,
+   depth_camera.py) and ``apply_stereo_noise`` makes the stereo frame (frame index = the
+   tick + the warm-up count, below). Inside a ``frozen`` window the camera repeats its last
+   frame instead; inside an ``invalid`` window NaN and +inf are written into the frame (a grid
+   of pixels); inside a ``zero_frames`` window the frame is all zeros.
+2. ``DepthPipeline.process`` with the robot's spheres at the measured state (the same
+   ``DangerEvaluation.robot_sphere_centres`` the safety system uses): "invalid" (NaN/inf) and
+   "empty" (no return at all) frames are no data. A frame equal, bit for bit, to the camera's
+   previous frame is "frozen": no data either. Noisy frames of a live camera never repeat
+   exactly (every pixel's noise is a fresh draw), so a repeat means the camera or its driver
+   hangs; it is detected by content, whatever caused it.
+
+The frame is used when every camera gave data: their detections go to one
+``PersonTracker(per_sphere_velocity=False)`` update (Kalman-filter velocities on each track's
+centroid, never the simulator's truth) and the tracker's spheres, stamped with the capture
+time, enter the delivery queue, released ``pipeline.latency_s`` (+ the ``latency_spikes``
+extra of a frame captured inside a spike window) after capture. Otherwise the tracker only
+predicts (unseen tracks grow) and nothing new is delivered: the output goes stale, and the
+safety planner stops the arm once it is older than ``perception.stale_timeout_s``. Any camera
+without data makes the whole frame unused (a camera's failure is never hidden by another's
+view).
+
+A person out of view is not "no person": the tracker keeps a track it no longer sees, grown by
+``tracker.unseen_growth_m_s`` times the time unseen, for ``tracker.track_timeout_s``. Two
+exceptions, both for a body still in view under another track, judged by the spheres seen in
+the frame (tracks updated by a detection) coming within ``tracker.gate_m`` (surface to
+surface) of the unseen track's last spheres: two people whose hands meet make one cluster (a
+new track) and split again later, and a limb that an occlusion cut off and hid again leaves a
+track of its own. Such an unseen track is left out of the output at once (grown, it would
+soon engulf the arm and make the planner flail at a phantom) and never holds it.
+
+Otherwise, when a track times out and any of its grown spheres reaches into the ``ReachZone``
+(centred at the arm's base, radius the arm's reach + ``safety.d_max``: where a person could be
+in danger whatever the arm does), the output is held: frames are still processed but nothing
+is delivered (stale => controlled stop) until a person is seen again: a track newer than the
+hold, or a seen sphere within ``gate_m`` of a held track's last spheres (the person back where
+he vanished). A track lost outside the zone is dropped. Without a zone every lost track holds
+(the conservative default). The grown spheres decide because they are where the person may
+be by now: with the defaults (1 s, 2 m/s) a track lost within about 2 m of the zone holds.
+
+Warm-up: the camera runs before the simulation starts. The world is at rest before t = 0 (the
+arm at its initial state, people and obstacles hold still before their first keyframe), so a
+frame captured at t < 0 shows the scene at t = 0: the initialization event processes frames at
+ticks -W .. 0, W = ceil(latency fps) + 1, from one render of the scene at t = 0, and the
+output is fresh at t = 0 instead of a fault at every start.
+
+Timing (``SpherePerception``'s): a frame captured at tick t_k enters the state by the update
+at t_k; it is delivered at t_k + latency (+ spike). The delivered frame's age at time t is in
+[latency, latency + 1/fps) plus a control period for a consumer updating at the same tick, so
+``stale_timeout_s`` must exceed latency + 1/fps + a margin (one dropped frame then already
+stops the arm; the camera scenarios derive their value in their files).
+
+Every frame is logged (``frame_log``: capture time, status, used or held, detections, the
+delivered spheres, the measured q, the update's wall time) and counted (``frame_counts``: the
+``perception_frames`` entry of summary.json).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import EventStatus, LeafSystem
+from pydrake.systems.sensors import ImageDepth32F
+
+from drake_safety.core.spheres import SphereSet
+from drake_safety.perception.camera_model import apply_stereo_noise
+from drake_safety.perception.depth_camera import CameraIntrinsicsOf, CameraPoseOf
+from drake_safety.perception.pipeline import DepthPipeline
+from drake_safety.perception.tracker import PersonTracker, TrackerState
+from drake_safety.scenario import PerceptionConfig
+from drake_safety.systems.sphere_perception import NO_SAMPLE_STAMP, TIME_TOLERANCE_S
+
+#: A frame's status in the log. "ok": every camera gave data; "dropped": a camera's frame was
+#: lost; "frozen": a camera repeated its last frame; "invalid": NaN/inf depth (or a
+#: non-finite measured state: no self-filter possible); "empty": a frame with no return.
+FRAME_STATUSES = ("ok", "dropped", "frozen", "invalid", "empty")
+
+#: The keys of ``frame_counts`` (summary.json's ``perception_frames``).
+FRAME_COUNT_KEYS = ("frames", "used", "dropped", "frozen", "invalid", "empty", "held")
+
+#: The camera statuses, worst first: a frame's status is its worst camera's.
+_STATUS_ORDER = ("invalid", "empty", "frozen", "dropped", "ok")
+
+
+def _windows(name: str, value, width: int) -> np.ndarray:
+    """(K, width) array of finite [start, end(, extra)] rows with end > start."""
+    rows = [tuple(w) for w in value]
+    if any(len(w) != width for w in rows):
+        raise ValueError(f"PerceptionConfig.{name} must be lists of {width} numbers, got {value}")
+    a = np.array(rows, dtype=float).reshape(-1, width)
+    if not np.isfinite(a).all() or (a[:, 1] <= a[:, 0]).any():
+        raise ValueError(f"PerceptionConfig.{name} must be finite with end > start, got {value}")
+    if width == 3 and (a[:, 2] < 0).any():
+        raise ValueError(f"PerceptionConfig.{name}: the extra latency must be >= 0, got {value}")
+    return a
+
+
+def _seen_spheres(out) -> SphereSet:
+    """The spheres of the tracks seen (updated by a detection) in a tracker output."""
+    s = out.spheres
+    if not out.unseen or not len(s):
+        return s
+    keep = ~np.isin(s.obstacle_ids, out.unseen)
+    return SphereSet(s.p_WC[keep], s.radii[keep], s.v_WC[keep], s.obstacle_ids[keep], s.stamp)
+
+
+def _near(track, seen: SphereSet, gap_m: float) -> bool:
+    """Whether a sphere of ``seen`` comes within gap_m (surface to surface) of the track's
+    last spheres."""
+    if not len(seen):
+        return False
+    d = np.linalg.norm(track.centres[:, None, :] - seen.p_WC[None], axis=2)
+    return bool((d - track.radii[:, None] - seen.radii[None] <= gap_m).any())
+
+
+def _inside(t: float, windows: np.ndarray) -> np.ndarray:
+    """Which windows [start, end) contain t (tolerant of event-time round-off)."""
+    if not len(windows):
+        return np.zeros(0, bool)
+    return (t >= windows[:, 0] - TIME_TOLERANCE_S) & (t < windows[:, 1] - TIME_TOLERANCE_S)
+
+
+@dataclasses.dataclass(frozen=True)
+class ReachZone:
+    """Where a lost person may be in danger: a sphere at the arm's base [m, W].
+
+    Attributes:
+        centre: (3,) the arm's base point p_WBase.
+        radius: the arm's reach plus ``safety.d_max``.
+    """
+
+    centre: tuple[float, float, float]
+    radius: float
+
+    def __post_init__(self):
+        c = np.asarray(self.centre, float)
+        if c.shape != (3,) or not np.isfinite(c).all():
+            raise ValueError(f"ReachZone.centre must be 3 finite numbers, got {self.centre}")
+        if not (math.isfinite(self.radius) and self.radius >= 0):
+            raise ValueError(f"ReachZone.radius must be finite and >= 0, got {self.radius}")
+        object.__setattr__(self, "centre", tuple(float(x) for x in c))
+
+    def touches(self, spheres: SphereSet) -> bool:
+        """Whether any sphere of ``spheres`` reaches into the zone."""
+        if not len(spheres):
+            return False
+        gap = np.linalg.norm(spheres.p_WC - np.asarray(self.centre), axis=1) - spheres.radii
+        return bool((gap <= self.radius).any())
+
+
+def ArmReachZone(evaluation, q_lower, q_upper, d_max: float, samples: int = 512,
+                 seed: int = 0) -> ReachZone:
+    """The ``ReachZone`` of the arm of ``evaluation`` (a DangerEvaluation).
+
+    The base point is the origin of the first body carrying robot spheres at q = 0 (the first
+    link, whose joint axis passes through the base); the reach is the largest |p_WS - p_base|
+    + r_S over the robot spheres at q = 0, the limits' corners' midpoint and ``samples``
+    uniform random configurations within [q_lower, q_upper] (a sampled estimate: with 512
+    samples it misses an arm's true reach by a few centimetres at most, well inside d_max).
+    """
+    plant = evaluation.plant
+    q_lower = np.asarray(q_lower, float)
+    q_upper = np.asarray(q_upper, float)
+    context = plant.CreateDefaultContext()
+    plant.SetPositions(context, np.zeros(plant.num_positions()))
+    base = plant.EvalBodyPoseInWorld(context, evaluation.bodies[0]).translation()
+    rng = np.random.default_rng(seed)
+    qs = [np.clip(np.zeros_like(q_lower), q_lower, q_upper), 0.5 * (q_lower + q_upper)]
+    qs += list(q_lower + rng.random((int(samples), q_lower.size)) * (q_upper - q_lower))
+    radii = evaluation.spheres.radii
+    reach = max(float((np.linalg.norm(evaluation.robot_sphere_centres(q) - base, axis=1)
+                       + radii).max()) for q in qs)
+    return ReachZone(tuple(base), reach + float(d_max))
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FrameRecord:
+    """One frame in the log (immutable).
+
+    Attributes:
+        stamp: capture time [s] (negative for the warm-up frames).
+        tick: the frame's tick index (stamp = tick / fps).
+        status: one of FRAME_STATUSES (its worst camera's).
+        camera_status: each camera's status.
+        used: the frame's spheres entered the delivery queue.
+        held: the frame gave data but was held back (a person lost near the arm).
+        num_detections: clusters found (all cameras).
+        release_time: when the frame is delivered [s] (NaN unless used).
+        spheres: the tracker's spheres of this frame (None unless the tracker was updated
+            with data).
+        q: the measured arm configuration at capture.
+        wall_time_s: wall-clock time of the whole update (render, noise, pipeline, tracker).
+    """
+
+    stamp: float
+    tick: int
+    status: str
+    camera_status: tuple[str, ...]
+    used: bool
+    held: bool
+    num_detections: int
+    release_time: float
+    spheres: SphereSet | None
+    q: np.ndarray
+    wall_time_s: float
+
+
+def FrameLogArrays(frames) -> dict:
+    """A frame log (``CameraPerception.frame_log``) as plain arrays, e.g. for log.npz:
+    ``frame_stamp`` [s], ``frame_status`` (index into FRAME_STATUSES), ``frame_used``,
+    ``frame_held`` (0/1), ``frame_detections``, ``frame_release_time`` [s] (NaN unless used),
+    ``frame_wall_time`` [s]."""
+    return {
+        "frame_stamp": np.array([f.stamp for f in frames], float),
+        "frame_status": np.array([FRAME_STATUSES.index(f.status) for f in frames], float),
+        "frame_used": np.array([f.used for f in frames], float),
+        "frame_held": np.array([f.held for f in frames], float),
+        "frame_detections": np.array([f.num_detections for f in frames], float),
+        "frame_release_time": np.array([f.release_time for f in frames], float),
+        "frame_wall_time": np.array([f.wall_time_s for f in frames], float),
+    }
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class _Delivery:
+    release_time: float
+    spheres: SphereSet
+    cloud: np.ndarray
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class CameraState:
+    """The abstract state of ``CameraPerception`` (immutable; contexts may share it).
+
+    Attributes:
+        tick: the last processed tick (None before the first).
+        queue: frames awaiting or in delivery, oldest first.
+        tracker: the PersonTracker's state.
+        last_frames: each camera's last frame (None before its first).
+        hold_from_id: while held, the tracker's next id before the update that lost the
+            track (a track with an id at least this, started since, is a person seen again);
+            None when not held.
+        log: the frame log as a linked list (previous, FrameRecord) (None: empty).
+        held_tracks: while held, the lost tracks (``tracker.Track``, their last spheres)
+            that hold it.
+    """
+
+    tick: int | None = None
+    queue: tuple[_Delivery, ...] = ()
+    tracker: TrackerState = dataclasses.field(default_factory=TrackerState)
+    last_frames: tuple = ()
+    hold_from_id: int | None = None
+    log: tuple | None = None
+    held_tracks: tuple = ()
+
+    def __deepcopy__(self, memo):
+        return self
+
+
+class CameraPerception(LeafSystem):
+    """Depth images -> a stamped, tracked ``SphereSet`` (module docstring).
+
+    Input ports:
+        depth_image_<name>: ``ImageDepth32F`` (abstract) of each camera of
+            ``config.cameras`` (an ``RgbdSensor``'s ``depth_image_32f``).
+        measured_state: the arm's [q; v] (for the robot self-filter).
+
+    Output ports:
+        perceived_spheres: ``SphereSet`` (abstract), as ``SpherePerception``'s.
+        point_cloud: (K, 3) float array (abstract): the delivered frame's decimated
+            foreground points (robot removed), for Meshcat; (0, 3) before the first.
+
+    Args:
+        config: the perception config (kind "camera"): cameras, pipeline, tracker, faults.
+        evaluation: a DangerEvaluation of the arm (its own instance): robot sphere centres
+            at q and their radii.
+        backgrounds: camera name -> frames captured without people
+            (``depth_camera.CaptureBackgrounds``).
+        reach_zone: where a lost track holds the output (``ArmReachZone``); None: everywhere.
+
+    Raises:
+        ValueError: no camera, cameras with different fps or names used twice, a camera
+            without background frames, malformed fault windows, a bad latency or probability.
+    """
+
+    def __init__(self, config: PerceptionConfig, evaluation, backgrounds: dict,
+                 reach_zone: ReachZone | None = None):
+        super().__init__()
+        cameras = list(config.cameras)
+        if not cameras:
+            raise ValueError("CameraPerception needs at least one camera (perception.cameras)")
+        names = [c.name for c in cameras]
+        if len(set(names)) != len(names):
+            raise ValueError(f"perception.cameras: names must be unique, got {names}")
+        rates = {float(c.fps) for c in cameras}
+        if len(rates) != 1 or not all(math.isfinite(r) and r > 0 for r in rates):
+            raise ValueError(f"perception.cameras must share one fps > 0, got {sorted(rates)}")
+        latency = float(config.pipeline.latency_s)
+        if not (math.isfinite(latency) and latency >= 0):
+            raise ValueError(f"perception.pipeline.latency_s must be >= 0, got {latency}")
+        p = float(config.drop_probability)
+        if not 0.0 <= p <= 1.0:
+            raise ValueError(f"perception.drop_probability must lie in [0, 1], got {p}")
+        self._config = config
+        self._cameras = cameras
+        self._fps = rates.pop()
+        self._period = 1.0 / self._fps
+        self._latency = latency
+        self._drop_probability = p
+        self._dropouts = _windows("dropouts", config.dropouts, 2)
+        self._frozen = _windows("frozen", config.frozen, 2)
+        self._invalid = _windows("invalid", config.invalid, 2)
+        self._zero = _windows("zero_frames", config.zero_frames, 2)
+        self._spikes = _windows("latency_spikes", config.latency_spikes, 3)
+        self._evaluation = evaluation
+        self._radii = np.asarray(evaluation.spheres.radii, float)
+        self._nq = evaluation.nq
+        self._reach_zone = reach_zone
+        self._tracker = PersonTracker(config.tracker, per_sphere_velocity=False)
+        self._gate = float(config.tracker.gate_m)
+        self._warmup = math.ceil(latency * self._fps - 1e-9) + 1
+        self._intrinsics, self._pipelines = [], []
+        for camera in cameras:
+            if camera.name not in backgrounds or not len(backgrounds[camera.name]):
+                raise ValueError(f"camera {camera.name!r} has no background frames")
+            intrinsics = CameraIntrinsicsOf(camera)
+            pipeline = DepthPipeline(intrinsics, CameraPoseOf(camera), config.pipeline, camera)
+            pipeline.set_background(backgrounds[camera.name])
+            self._intrinsics.append(intrinsics)
+            self._pipelines.append(pipeline)
+
+        self.depth_inputs = [
+            self.DeclareAbstractInputPort(f"depth_image_{c.name}",
+                                          AbstractValue.Make(ImageDepth32F(c.width, c.height)))
+            for c in cameras]
+        self.measured_state_input = self.DeclareVectorInputPort(
+            "measured_state", evaluation.nq + evaluation.nv)
+        self._state_index = self.DeclareAbstractState(AbstractValue.Make(CameraState()))
+        self.DeclareInitializationUnrestrictedUpdateEvent(self._initialize)
+        self.DeclarePeriodicUnrestrictedUpdateEvent(self._period, 0.0, self._on_tick)
+        # Manual stepping without a Simulator: context.SetTime(t); ExecuteForcedEvents(context).
+        self.DeclareForcedUnrestrictedUpdateEvent(self._on_tick)
+        prerequisites = {self.time_ticket(), self.abstract_state_ticket(self._state_index)}
+        self.perceived_spheres_output = self.DeclareAbstractOutputPort(
+            "perceived_spheres", lambda: AbstractValue.Make(SphereSet.empty(NO_SAMPLE_STAMP)),
+            self._calc_perceived, prerequisites_of_calc=prerequisites)
+        self.point_cloud_output = self.DeclareAbstractOutputPort(
+            "point_cloud", lambda: AbstractValue.Make(np.zeros((0, 3))),
+            self._calc_cloud, prerequisites_of_calc=prerequisites)
+
+    # ------------------------------------------------------------------------- properties
+
+    @property
+    def config(self) -> PerceptionConfig:
+        return self._config
+
+    @property
+    def frame_period(self) -> float:
+        """1 / fps [s]."""
+        return self._period
+
+    @property
+    def latency(self) -> float:
+        """pipeline.latency_s [s]."""
+        return self._latency
+
+    @property
+    def warmup_frames(self) -> int:
+        """Frames processed before t = 0 (module docstring)."""
+        return self._warmup
+
+    @property
+    def pipelines(self) -> list[DepthPipeline]:
+        return list(self._pipelines)
+
+    @property
+    def reach_zone(self) -> ReachZone | None:
+        return self._reach_zone
+
+    def get_state(self, context) -> CameraState:
+        return context.get_abstract_state(self._state_index).get_value()
+
+    def frame_log(self, context) -> tuple[FrameRecord, ...]:
+        """Every frame processed so far, oldest first."""
+        records, node = [], self.get_state(context).log
+        while node is not None:
+            node, record = node
+            records.append(record)
+        return tuple(reversed(records))
+
+    def frame_counts(self, context) -> dict:
+        """{frames, used, dropped, frozen, invalid, empty, held}: frames processed (warm-up
+        included), frames delivered, frames by non-ok status, and ok frames held back."""
+        log = self.frame_log(context)
+        counts = {key: 0 for key in FRAME_COUNT_KEYS}
+        counts["frames"] = len(log)
+        for r in log:
+            counts["used"] += r.used
+            counts["held"] += r.held
+            if r.status != "ok":
+                counts[r.status] += 1
+        return counts
+
+    def in_window(self, kind: str, t: float) -> bool:
+        """Whether t lies in a fault window of ``kind`` (dropouts, frozen, invalid,
+        zero_frames, latency_spikes)."""
+        table = {"dropouts": self._dropouts, "frozen": self._frozen, "invalid": self._invalid,
+                 "zero_frames": self._zero, "latency_spikes": self._spikes}
+        return bool(_inside(t, table[kind]).any())
+
+    def extra_latency(self, t: float) -> float:
+        """The latency spike of a frame captured at t [s] (the largest window's)."""
+        hit = _inside(t, self._spikes)
+        return float(self._spikes[hit, 2].max()) if hit.any() else 0.0
+
+    # ---------------------------------------------------------------------------- frames
+
+    def _tick(self, t: float) -> int:
+        return math.floor(t * self._fps + 1e-6)
+
+    def _dropped(self, tick: int, camera: int, t: float) -> bool:
+        if _inside(t, self._dropouts).any():
+            return True
+        if self._drop_probability <= 0.0:
+            return False
+        rng = np.random.default_rng([int(self._config.seed), tick + self._warmup, 1 + camera])
+        return bool(rng.random() < self._drop_probability)
+
+    def _camera_frame(self, i: int, raw, tick: int, t: float, last):
+        """Camera i's frame at tick (None: dropped), after the fault injection."""
+        camera = self._cameras[i]
+        if self._dropped(tick, i, t):
+            return None
+        if last is not None and _inside(t, self._frozen).any():
+            return last
+        if _inside(t, self._zero).any():
+            return np.zeros(self._intrinsics[i].shape, np.float32)
+        frame = apply_stereo_noise(raw(), self._intrinsics[i], camera.noise,
+                                   tick + self._warmup, camera.min_depth_m, camera.max_depth_m)
+        if _inside(t, self._invalid).any():
+            frame[::7, ::5] = np.nan
+            frame[3::7, 2::5] = np.inf
+        return frame
+
+    def _process(self, old: CameraState, tick: int, t: float, q, raw_images) -> CameraState:
+        """One frame at tick (time t): the module docstring's steps, the tracker, the log."""
+        start = time.perf_counter()
+        last = list(old.last_frames) or [None] * len(self._cameras)
+        statuses, detections, clouds = [], [], []
+        centres = None
+        if np.isfinite(q).all():
+            centres = self._evaluation.robot_sphere_centres(q)
+        for i in range(len(self._cameras)):
+            frame = self._camera_frame(i, raw_images[i], tick, t, last[i])
+            if frame is None:
+                statuses.append("dropped")
+                continue
+            repeated = last[i] is not None and np.array_equal(frame, last[i])
+            last[i] = frame
+            if centres is None:
+                statuses.append("invalid")
+                continue
+            result = self._pipelines[i].process(frame, centres, self._radii)
+            status = result.status
+            if status == "ok" and repeated:
+                status = "frozen"
+            statuses.append(status)
+            if status == "ok":
+                detections.extend(result.detections)
+                clouds.append(result.cloud)
+        status = min(statuses, key=_STATUS_ORDER.index)
+        usable = status == "ok"
+        tracker_state, out = self._tracker.step(old.tracker, t, detections if usable else ())
+        seen = _seen_spheres(out)
+        spheres = self._without_accounted(tracker_state, out, seen)
+        hold_from, held_tracks = old.hold_from_id, old.held_tracks
+        if usable and out.lost:
+            lost = self._unaccounted(old.tracker, out, seen)
+            if lost:
+                hold_from = old.tracker.next_id if hold_from is None else hold_from
+                held_tracks = held_tracks + lost
+        if hold_from is not None and usable and (
+                (len(out.spheres) and int(out.spheres.obstacle_ids.max()) >= hold_from)
+                or any(_near(track, seen, self._gate) for track in held_tracks)):
+            hold_from, held_tracks = None, ()  # a person seen again
+        used = usable and hold_from is None
+        queue = old.queue
+        release = math.nan
+        if used:
+            release = t + self._latency + self.extra_latency(t)
+            cloud = (np.concatenate(clouds) if clouds else np.zeros((0, 3)))
+            cloud.setflags(write=False)
+            queue = self._pruned(queue + (_Delivery(release, spheres, cloud),), t)
+        record = FrameRecord(
+            stamp=t, tick=tick, status=status, camera_status=tuple(statuses), used=used,
+            held=usable and not used, num_detections=len(detections) if usable else 0,
+            release_time=release, spheres=spheres if usable else None,
+            q=np.array(q, float), wall_time_s=time.perf_counter() - start)
+        return CameraState(tick, queue, tracker_state, tuple(last), hold_from,
+                           (old.log, record), held_tracks)
+
+    def _without_accounted(self, tracker: TrackerState, out, seen: SphereSet) -> SphereSet:
+        """``out.spheres`` without the unseen tracks that a seen sphere comes within
+        ``gate_m`` of: the same body seen under another track (two people merged into one
+        cluster and split again, a limb split off by an occlusion), whose growing copy would
+        otherwise engulf the arm. An unseen track far from everything seen (a person out of
+        view) stays, grown."""
+        if not out.unseen or not len(seen):
+            return out.spheres
+        unseen = set(out.unseen)
+        drop = [t.track_id for t in tracker.tracks
+                if t.track_id in unseen and _near(t, seen, self._gate)]
+        if not drop:
+            return out.spheres
+        s = out.spheres
+        keep = ~np.isin(s.obstacle_ids, drop)
+        return SphereSet(s.p_WC[keep], s.radii[keep], s.v_WC[keep], s.obstacle_ids[keep],
+                         s.stamp, regions=s.regions[keep])
+
+    def _unaccounted(self, tracker: TrackerState, out, seen: SphereSet) -> tuple:
+        """The tracks lost at this update (``out.lost``; ``tracker`` is the state before it)
+        that hold the output: those whose grown spheres (``out.lost_spheres``) reach into the
+        reach zone and whose last spheres no sphere seen in this frame comes within
+        ``gate_m`` of (such a track is a part of a body still in view, split off or merged
+        by occlusion, not a person gone)."""
+        lost = set(out.lost)
+        held = []
+        for track in tracker.tracks:
+            if track.track_id not in lost:
+                continue
+            if self._reach_zone is not None:
+                rows = out.lost_spheres.obstacle_ids == track.track_id
+                grown = out.lost_spheres
+                grown = SphereSet(grown.p_WC[rows], grown.radii[rows], grown.v_WC[rows],
+                                  grown.obstacle_ids[rows], grown.stamp)
+                if not self._reach_zone.touches(grown):
+                    continue
+            if not _near(track, seen, self._gate):
+                held.append(track)
+        return tuple(held)
+
+    def _delivered_index(self, queue, now: float) -> int:
+        for i in range(len(queue) - 1, -1, -1):  # newest first
+            if queue[i].release_time <= now + TIME_TOLERANCE_S:
+                return i
+        return -1
+
+    def _pruned(self, queue, now: float):
+        """Drops the deliveries older than the one delivered at ``now`` (never needed again)."""
+        return queue[max(self._delivered_index(queue, now), 0):]
+
+    def _images(self, context):
+        """Per camera, a function rendering its raw depth image (only when called)."""
+        def render(port):
+            return lambda: np.array(port.Eval(context).data, np.float32)[:, :, 0]
+        return [render(port) for port in self.depth_inputs]
+
+    def _measured_q(self, context):
+        return np.array(self.measured_state_input.Eval(context)[: self._nq], float)
+
+    def _initialize(self, context, state):
+        """Warm-up frames at ticks -W .. -1 from one render at t = 0, then tick 0."""
+        if context.get_time() != 0.0:  # initialised later: no warm-up (the world moves)
+            return self._on_tick(context, state)
+        images = self._images(context)
+        cached = [None] * len(images)
+
+        def once(i):
+            def get():
+                if cached[i] is None:
+                    cached[i] = images[i]()
+                return cached[i]
+            return get
+
+        raw = [once(i) for i in range(len(images))]
+        q = self._measured_q(context)
+        s = CameraState()
+        for tick in range(-self._warmup, 1):
+            s = self._process(s, tick, tick * self._period, q, raw)
+        state.get_mutable_abstract_state(self._state_index).set_value(s)
+        return EventStatus.Succeeded()
+
+    def _on_tick(self, context, state):
+        t = context.get_time()
+        old = self.get_state(context)
+        tick = self._tick(t)
+        if old.tick is not None and tick <= old.tick:
+            return EventStatus.DidNothing()
+        new = self._process(old, tick, t, self._measured_q(context), self._images(context))
+        state.get_mutable_abstract_state(self._state_index).set_value(new)
+        return EventStatus.Succeeded()
+
+    # --------------------------------------------------------------------------- outputs
+
+    def _delivered(self, context) -> _Delivery | None:
+        queue = self.get_state(context).queue
+        i = self._delivered_index(queue, context.get_time())
+        return queue[i] if i >= 0 else None
+
+    def _calc_perceived(self, context, output):
+        d = self._delivered(context)
+        output.set_value(d.spheres if d is not None else SphereSet.empty(NO_SAMPLE_STAMP))
+
+    def _calc_cloud(self, context, output):
+        d = self._delivered(context)
+        output.set_value(d.cloud if d is not None else np.zeros((0, 3)))
+
+
+#: Perceived-sphere slots the Meshcat overlay draws per obstacle for ``kind: camera`` (the
+#: pipeline makes one sphere per occupied 10 cm voxel: ~100-150 for a person seen whole).
+DISPLAYED_SPHERES_PER_OBSTACLE = 200
+
+
+def AddCameraPerception(builder, scenario, scene_graph, evaluation, measured_state_port,
+                        q_lower, q_upper) -> CameraPerception:
+    """The cameras of ``scenario.perception`` (``AddDepthCameras``) and a ``CameraPerception``
+    named "perception" reading them, in ``builder``.
+
+    The background frames are captured first (``CaptureBackgrounds``: the world without
+    people); the reach zone is ``ArmReachZone(evaluation, q_lower, q_upper,
+    scenario.safety.d_max)``. ``measured_state_port`` (the arm's [q; v]) feeds the self-filter.
+    The people must be registered with ``scene_graph`` (``HumanBodies(..., scene_graph)``) for
+    the cameras to see them.
+    """
+    from drake_safety.perception.depth_camera import AddDepthCameras, CaptureBackgrounds
+
+    config = scenario.perception
+    backgrounds = CaptureBackgrounds(scenario)
+    zone = ArmReachZone(evaluation, q_lower, q_upper, scenario.safety.d_max)
+    perception = CameraPerception(config, evaluation, backgrounds, zone)
+    perception.set_name("perception")
+    builder.AddSystem(perception)
+    for sensor, port in zip(AddDepthCameras(builder, scene_graph, config.cameras),
+                            perception.depth_inputs, strict=True):
+        builder.Connect(sensor.depth_image_32F_output_port(), port)
+    builder.Connect(measured_state_port, perception.measured_state_input)
+    return perception
