@@ -79,6 +79,12 @@ perception:
     # default's 30 pixels at full resolution (a foot seen under the table is about that).
     pixel_stride: 2
     min_cluster_points: 8
+  # A person lost from view is kept, grown at 2 m/s, for track_timeout_s; then the output is
+  # held (stale: a controlled stop) if he was lost within reach of the arm. 0.3 s bounds the
+  # growth to 0.6 m (the default 1 s lets a phantom 2 m larger swallow the arm, and the arm
+  # evades it at speed before the stop); these runs are the same with either.
+  tracker:
+    track_timeout_s: 0.3
 safety:
   d_min: 0.6
   d_max: 1.0

@@ -27,6 +27,9 @@ Sections (keys of the JSON ``run_benchmarks`` returns; ``format_table`` prints t
 * ``micro``: the pure-math micro-benchmarks (vectorised against loops).
 * ``replanning``: every replan request of a run of ``REPLAN_SCENARIOS``, planned again by each
   planner (planning/planners.py) with several seeds: planning time and success.
+* ``camera``: the depth-camera pipeline's cost per frame (``CAMERA_SCENARIOS`` headless: the
+  wall time of each ``CameraPerception`` update, i.e. render, stereo noise, depth pipeline and
+  tracker, from the frame log), the spheres it delivers and the run's real-time factor.
 
 The machines this runs on are shared and noisy: comparisons are ratios of timings taken back
 to back in the same process; nothing here is asserted in the tests.
@@ -54,6 +57,8 @@ from drake_safety.core.danger import TABLE1, danger_index
 from drake_safety.core.spheres import SphereSet, find_critical_points, find_critical_points_numpy
 from drake_safety.planning.task_plan import TaskTrajectory
 
+#: The depth-camera scenarios of the ``camera`` section.
+CAMERA_SCENARIOS = ("crs_fig7_camera", "crs_two_people_camera")
 #: The subsystems whose work is "the safety tick" (those present in the diagram are summed).
 SAFETY_SYSTEMS = ("safety_planner",)
 #: Scenarios whose replan requests the ``replanning`` section plans again with every planner.
@@ -93,6 +98,7 @@ class _Settings:
         self.micro_repeats = 3 if quick else 7
         self.replan_scenarios = REPLAN_SCENARIOS[:1] if quick else REPLAN_SCENARIOS
         self.replan_seeds = 1 if quick else 5
+        self.camera_duration = 1.0 if quick else 4.0
 
 
 # ------------------------------------------------------------------------------ helpers
@@ -973,6 +979,25 @@ def _bench_replanning(settings: _Settings) -> dict:
     return out
 
 
+def _bench_camera(settings: _Settings) -> dict:
+    """Per-frame cost of the camera perception in each CAMERA_SCENARIOS run (frame log)."""
+    from drake_safety.run import SimulateScenario
+    from drake_safety.scenario import LoadScenario
+
+    out = {}
+    for name in CAMERA_SCENARIOS:
+        r = SimulateScenario(LoadScenario(name), duration=settings.camera_duration)
+        frames = [f for f in r.perception_frames if f.stamp >= 0]  # not the warm-up frames
+        wall = np.array([f.wall_time_s for f in frames])
+        spheres = [len(f.spheres) for f in frames if f.spheres is not None]
+        out[name] = {"frames": len(frames),
+                     "median_ms": float(np.median(wall) * 1e3),
+                     "p99_ms": float(np.percentile(wall, 99) * 1e3),
+                     "median_spheres": float(np.median(spheres)) if spheres else 0.0,
+                     "real_time_factor": r.summary["real_time_factor"]}
+    return {"by_scenario": out}
+
+
 def _machine() -> dict:
     try:
         from importlib.metadata import version
@@ -1005,6 +1030,7 @@ def run_benchmarks(quick: bool = False) -> dict:
     results["startup"] = _bench_startup(settings)
     results["micro"] = _bench_micro(settings)
     results["replanning"] = _bench_replanning(settings)
+    results["camera"] = _bench_camera(settings)
     results["elapsed_s"] = time.perf_counter() - t0
     return _jsonable(results)
 
@@ -1092,6 +1118,11 @@ def format_table(results: dict) -> list[str]:
             add(("", "", f"  {planner}: OK on solvable / median / max; plan length",
                  f"{rate} / {p['median_s']:.3f} s / {p['max_s']:.3f} s; {plan}"
                  if p["calls"] else "-"))
+    for name, e in results.get("camera", {"by_scenario": {}})["by_scenario"].items():
+        add(("camera", f"{name} ({e['frames']} frames)", "per frame median / p99",
+             f"{e['median_ms']:.1f} ms / {e['p99_ms']:.1f} ms"))
+        add(("", "", "spheres per frame (median); real-time factor",
+             f"{e['median_spheres']:.0f}; {e['real_time_factor']:.2f}"))
     head = ("section", "case", "metric", "value")
     widths = [max(len(r[i]) for r in [head, *rows]) for i in range(3)]
     mach = results["machine"]

@@ -58,11 +58,16 @@ def test_bench_quick_prints_a_table_and_writes_json(tmp_path, capsys):
     assert s["obstacle_spheres"] == [10, 40, 160, 640] and s["joints"] == [3, 6, 12, 24]
     assert all(_positive(x) for x in s["tick_us_by_spheres"] + s["tick_us_by_joints"])
     assert results["distances"]["over_estimates"] == 0
+    camera = results["camera"]["by_scenario"]
+    assert set(camera) == {"crs_fig7_camera", "crs_two_people_camera"}
+    for name, e in camera.items():
+        assert e["frames"] == 30  # 1 s at 30 Hz (--quick), warm-up frames not counted
+        assert 0 < e["median_ms"] <= e["p99_ms"] and e["median_spheres"] > 0, (name, e)
 
     lines = printed.strip().splitlines()
     assert lines[0].startswith("drake-safety bench --quick")
     for word in ("safety_tick", "closed_loop", "scaling", "distances", "startup", "micro",
-                 "crs_two_people", "planar_clear"):
+                 "camera", "crs_two_people", "planar_clear", "crs_fig7_camera"):
         assert word in printed, word
     assert f"wrote {out}" in printed
 

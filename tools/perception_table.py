@@ -1,0 +1,85 @@
+"""The tables of docs/perception.md: truth against camera perception, and the camera's latency.
+
+    python tools/perception_table.py [--quick]     # ~6 min on 2 cores (--quick: crs_fig7 only)
+
+For crs_fig7 and crs_two_people: the truth scenario, its camera scenario (latency 0.09 s),
+then the camera scenario with pipeline.latency_s 0, 0.05, 0.1 and 0.2 s (stale_timeout_s
+moved with it: latency + 1/fps + 26 ms, as the camera scenarios derive it). Each row is one
+``SimulateScenario`` run (headless); camera rows also judge the delivered frames with
+``perception.evaluation.EvaluateConservativeness``. Prints markdown tables.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from drake_safety.perception.evaluation import DEFAULT_MARGIN_M, EvaluateConservativeness
+from drake_safety.run import SimulateScenario
+from drake_safety.scenario import LoadScenario
+
+LATENCIES_S = (0.0, 0.05, 0.1, 0.2)
+MARGIN_OVER_FRAME_S = 0.026  # stale_timeout_s - (latency + 1/fps) in the camera scenarios
+
+
+def _row(label, scenario) -> dict:
+    r = SimulateScenario(scenario)
+    s = r.summary
+    row = {"run": label, "collision": s["collision"], "min_distance_m": s["min_distance_m"],
+           "time_evasive_s": s["time_evasive_s"], "goal_reached": s["goal_reached"],
+           "time_to_goal_s": s["time_to_goal_s"], "faults": s["faults"],
+           "max_age_s": s["perception_frames"]["max_age_s"],
+           "real_time_factor": s["real_time_factor"]}
+    if r.perception_frames:
+        c = EvaluateConservativeness(scenario, r.diagram.GetSubsystemByName("station"),
+                                     r.perception_frames, DEFAULT_MARGIN_M)
+        row.update(covered=c.covered_fraction, excess_p95_m=c.distance_excess_p95_m,
+                   velocity_error_median_m_s=c.velocity_error_median_m_s)
+    print(f"  {row}", file=sys.stderr, flush=True)
+    return row
+
+
+def _latency(name: str, latency: float):
+    fps = 30.0
+    return LoadScenario(name, overrides=[
+        f"perception.pipeline.latency_s={latency}",
+        f"perception.stale_timeout_s={latency + 1 / fps + MARGIN_OVER_FRAME_S:.4f}"])
+
+
+def _fmt(x, spec="{:.3f}"):
+    if x is None:
+        return "-"
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    return spec.format(x)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="crs_fig7 only")
+    args = parser.parse_args(argv)
+    names = ("crs_fig7",) if args.quick else ("crs_fig7", "crs_two_people")
+    for name in names:
+        rows = [_row("truth", LoadScenario(name)),
+                _row("camera (0.09 s)", LoadScenario(f"{name}_camera"))]
+        rows += [_row(f"camera, latency {lat:g} s", _latency(f"{name}_camera", lat))
+                 for lat in LATENCIES_S]
+        print(f"\n### {name}\n")
+        print("| perception | collision | min distance [m] | time evasive [s] | goal (time) "
+              "| faults | oldest data used [s] | frames covered | distance excess p95 [m] "
+              "| velocity error median [m/s] | real-time factor |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
+        for r in rows:
+            goal = _fmt(r["goal_reached"]) + (f" ({r['time_to_goal_s']:.1f} s)"
+                                              if r["time_to_goal_s"] is not None else "")
+            print(f"| {r['run']} | {_fmt(r['collision'])} | {_fmt(r['min_distance_m'])} "
+                  f"| {_fmt(r['time_evasive_s'], '{:.2f}')} | {goal} | {r['faults']} "
+                  f"| {_fmt(r['max_age_s'])} | {_fmt(r.get('covered'), '{:.1%}')} "
+                  f"| {_fmt(r.get('excess_p95_m'))} "
+                  f"| {_fmt(r.get('velocity_error_median_m_s'), '{:.2f}')} "
+                  f"| {_fmt(r['real_time_factor'], '{:.2f}')} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
