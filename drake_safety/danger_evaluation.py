@@ -391,7 +391,7 @@ class DangerEvaluation:
         terms = kernels.danger_terms(J, v, cps.v_obstacle, cps.u, cps.distance, m_u, weight,
                                      *self._factor_constants)
         vel = terms[:, 0]
-        if not np.isfinite(vel).all():  # finite inputs whose velocities overflow
+        if not np.isfinite(terms).all():  # finite inputs whose velocities (or DI) overflow
             report = DangerReport.empty(self.nv, time, self.link_names,
                                         ("approach velocity overflows",))
             return report, M

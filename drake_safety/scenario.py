@@ -582,7 +582,8 @@ def _validate_perception_kind_and_faults(p: PerceptionConfig, where: str):
              "are all-zero depth frames: they apply to perception.kind 'camera' only")
 
 
-def _validate_cameras_and_tracker(p: PerceptionConfig, where: str):
+def _validate_cameras_and_tracker(p: PerceptionConfig, where: str,
+                                  control_period: float = 0.0):
     """perception.cameras, .pipeline and .tracker (the camera kind's fields; the tracker's
     are used by both kinds)."""
     _require(p.kind != "camera" or len(p.cameras) >= 1, where, "perception.cameras",
@@ -635,10 +636,12 @@ def _validate_cameras_and_tracker(p: PerceptionConfig, where: str):
                  f"perception.tracker.{name}", f"must be {'>' if strict else '>='} 0, got {v}")
     if p.kind == "camera" and p.cameras:
         slowest = min(c.fps for c in p.cameras)
-        _require(p.stale_timeout_s > q.latency_s + 1.0 / slowest, where,
+        oldest = q.latency_s + 1.0 / slowest + control_period  # the age of fresh data
+        _require(p.stale_timeout_s > oldest + 1e-9, where,
                  "perception.stale_timeout_s",
                  f"must exceed perception.pipeline.latency_s + 1/fps of the slowest camera "
-                 f"({q.latency_s + 1.0 / slowest:.4g} s), or every frame would be stale")
+                 f"+ the control period ({oldest:.4g} s), or a healthy camera's frames "
+                 f"would be stale")
 
 
 def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | None = None):
@@ -715,7 +718,7 @@ def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | N
     _require(p.stale_timeout_s > p.latency_s + 1.0 / p.rate_hz, where,
              "perception.stale_timeout_s",
              "must exceed latency_s + 1/rate_hz, or every measurement would be stale")
-    _validate_cameras_and_tracker(p, where)
+    _validate_cameras_and_tracker(p, where, s.simulation.control_period)
     sf = s.safety
     try:
         sf.danger_params()

@@ -494,11 +494,11 @@ def test_a_person_leaving_far_from_the_arm_is_simply_dropped(evaluation):
     assert len(spheres) == 0 and spheres.stamp > 2.3  # fresh, and nobody there
 
 
-def test_a_part_that_vanishes_beside_a_body_still_seen_is_dropped_at_once(evaluation):
-    # A "hand" 0.6 m beside the body (a cluster, a track of its own) disappears at 0.3 s,
-    # as when it goes behind the body: it is the same person, still in view; its track is
-    # not output (grown, it would engulf the arm) and does not hold the output when it times
-    # out.
+def test_a_part_that_vanishes_beside_a_body_still_seen_is_kept_as_a_possible_person(evaluation):
+    # A "hand" 0.6 m beside the body (a cluster, a track of its own) disappears at 0.3 s. It
+    # may be a hand gone behind the body, or a second person hidden by the first: nothing
+    # seen contains its last spheres, so it is kept, grown, until its timeout (0.3 s), and
+    # it is not simply forgotten.
     hand = HOME + [0.0, 0.6, 0.0]
 
     def path(t):
@@ -507,10 +507,33 @@ def test_a_part_that_vanishes_beside_a_body_still_seen_is_dropped_at_once(evalua
     perception, context, _ = _run(evaluation, _config(), path, 1.0)
     log = perception.frame_log(context)
     before = [r for r in log if r.stamp < 0.3]
-    after = [r for r in log if r.stamp >= 0.3]
+    kept = [r for r in log if 0.3 <= r.stamp < 0.55]
     assert all(len(np.unique(r.spheres.obstacle_ids)) == 2 for r in before)
-    assert all(len(np.unique(r.spheres.obstacle_ids)) == 1 for r in after)
-    assert all(r.used for r in log)
+    assert kept and all(len(np.unique(r.spheres.obstacle_ids)) == 2 for r in kept if r.used)
+    hand_id = before[-1].spheres.obstacle_ids[np.argmax(before[-1].spheres.p_WC[:, 1])]
+    grown = [r.spheres.radii[r.spheres.obstacle_ids == hand_id].max() for r in kept if r.used]
+    assert all(b > a for a, b in zip(grown, grown[1:], strict=False))  # growing while unseen
+
+
+def test_a_track_contained_in_the_spheres_seen_is_the_same_body(evaluation):
+    """An unseen track whose last spheres lie inside the spheres seen this frame is the same
+    body seen under another track (two clusters merged into one): dropped at once, no hold."""
+    from drake_safety.core.spheres import SphereSet
+    from drake_safety.perception.tracker import Track
+    from drake_safety.systems.camera_perception import _contained
+
+    def track(centres, radii):
+        c = np.asarray(centres, float)
+        return Track(7, -1, c, np.asarray(radii, float), np.full(len(c), -1), np.zeros_like(c),
+                     np.zeros(3), c.mean(axis=0), (0.0, 0.0, 0.0), 0.0)
+
+    seen = SphereSet([[1.0, 0.0, 1.0], [1.0, 0.3, 1.0]], [0.15, 0.15], np.zeros((2, 3)),
+                     [1, 1], 0.0)
+    inside = track([[1.0, 0.05, 1.0], [1.0, 0.35, 1.1]], [0.1, 0.1])
+    behind = track([[1.5, 0.0, 1.0], [1.5, 0.3, 1.0]], [0.1, 0.1])  # 0.5 m behind the seen
+    assert _contained(inside, seen, 0.12)
+    assert not _contained(behind, seen, 0.12)  # an occluded person next to a seen one
+    assert not _contained(inside, SphereSet.empty(), 0.12)
 
 
 def test_without_a_reach_zone_every_lost_track_holds(evaluation):
@@ -607,3 +630,17 @@ def test_the_visualizer_records_each_cloud_as_its_own_object_shown_in_its_time(a
     frame_b = 3  # t = 0.1 s at 30 frames per second
     assert first == [(0, True), (frame_b, False)]
     assert second == [(0, False), (frame_b, True)]
+
+
+def test_a_person_lost_during_a_dropout_near_the_arm_still_holds_the_output(evaluation):
+    # He walks out of view beside the arm (0.3, -1.6) in 0.4 s from 0.3 s, while the camera
+    # delivers nothing from 0.5 s to 1.2 s: his track times out inside the dropout (no frame
+    # to judge it by). The output must stay held after the dropout (nobody came back), not
+    # turn into a fresh, empty set.
+    path = _leave([0.3, -1.6, 0.6], duration=0.4)
+    perception, context, simulator = _run(evaluation, _config(dropouts=[[0.5, 1.2]]), path, 2.0)
+    log = perception.frame_log(context)
+    after = [r for r in log if r.stamp >= 1.25]
+    assert after and all(r.status == "ok" and r.held and not r.used for r in after)
+    spheres = perception.perceived_spheres_output.Eval(context)
+    assert spheres.stamp < 0.5  # stale: the safety planner stops the arm

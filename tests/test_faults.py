@@ -158,8 +158,19 @@ def test_the_log_keeps_the_stamp_of_the_perception_each_tick_used(truth_faults_r
     calm = t > 1.5
     assert ages[calm].max() < 0.05  # fresh data again (random losses aside)
     frames = r.summary["perception_frames"]
-    assert frames["delivered"] == np.unique(stamps[stamps > -1e8]).size > 1000
-    assert frames["max_age_s"] == pytest.approx(ages[stamps > -1e8].max())
+    # 2000 samples at 1 kHz, ~20 % lost at random, 0.4 s of windows without new data
+    assert 1200 < frames["delivered"] < 1700
+    # the oldest data: the end of the 0.15 s frozen window (random losses add a few ms)
+    assert 0.149 <= frames["max_age_s"] <= 0.2
+
+
+def test_a_fault_from_the_first_tick_is_listed_from_time_zero():
+    """Invalid perception from t = 0: the fault interval starts at the first logged tick."""
+    scenario = LoadScenario("planar_pass", overrides=["perception.invalid=[[0.0, 0.1]]"])
+    r = SimulateScenario(scenario, duration=0.3)
+    (first, *rest) = r.summary["fault_intervals"]
+    assert first["start_s"] <= 0.002 and first["reasons"] == ["invalid perception"]
+    assert 0.1 <= first["end_s"] <= 0.11 and not rest
 
 
 def test_a_nan_robot_state_fault_is_named_in_the_summary():

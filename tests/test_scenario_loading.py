@@ -147,7 +147,10 @@ CAMERA = "perception: {kind: camera, stale_timeout_s: 0.2, cameras: [%s]}"
     # 0.09 s pipeline latency + 1/30 s frame interval of the slowest camera = 0.123 s
     ("perception: {kind: camera, stale_timeout_s: 0.12, cameras: [{name: a, fps: 60}, "
      "{name: b, fps: 30}]}",
-     "perception.stale_timeout_s", "slowest camera (0.1233 s), or every frame would be stale"),
+     "perception.stale_timeout_s", "slowest camera + the control period (0.1243 s)"),
+    # fresh data is up to latency + 1/fps + one control period old: 0.124 s is too little
+    ("perception: {kind: camera, stale_timeout_s: 0.124, cameras: [{}]}",
+     "perception.stale_timeout_s", "(0.1243 s), or a healthy camera's frames would be stale"),
 ])
 def test_bad_perception_values_name_the_field(text, field, words):
     with pytest.raises(ScenarioError, match=r"<data>") as e:
@@ -158,8 +161,8 @@ def test_bad_perception_values_name_the_field(text, field, words):
 def test_good_perception_configs_load():
     s = LoadScenario(data=CAMERA % "{name: front}, {name: side, fps: 60}")
     assert s.perception.kind == "camera" and [c.fps for c in s.perception.cameras] == [30, 60]
-    s = LoadScenario(data="perception: {kind: camera, stale_timeout_s: 0.124, cameras: [{}]}")
-    assert s.perception.stale_timeout_s == 0.124
+    s = LoadScenario(data="perception: {kind: camera, stale_timeout_s: 0.125, cameras: [{}]}")
+    assert s.perception.stale_timeout_s == 0.125
     s = LoadScenario(data="perception: {drop_probability: 0.5, frozen: [[1, 2]], invalid: "
                           "[[3, 4]], latency_spikes: [[5, 6, 0]]}")
     assert s.perception.latency_spikes == [[5.0, 6.0, 0.0]]

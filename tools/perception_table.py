@@ -1,6 +1,6 @@
 """The tables of docs/perception.md: truth against camera perception, and the camera's latency.
 
-    python tools/perception_table.py [--quick]     # ~6 min on 2 cores (--quick: crs_fig7 only)
+    python tools/perception_table.py [--quick | --only NAME]   # ~6 min on 2 cores
 
 For crs_fig7 and crs_two_people: the truth scenario, its camera scenario (latency 0.09 s),
 then the camera scenario with pipeline.latency_s 0, 0.05, 0.1 and 0.2 s (stale_timeout_s
@@ -34,8 +34,9 @@ def _row(label, scenario) -> dict:
         c = EvaluateConservativeness(scenario, r.diagram.GetSubsystemByName("station"),
                                      r.perception_frames, DEFAULT_MARGIN_M)
         row.update(covered=c.covered_fraction, excess_p95_m=c.distance_excess_p95_m,
-                   velocity_error_median_m_s=c.velocity_error_median_m_s)
-    print(f"  {row}", file=sys.stderr, flush=True)
+                   velocity_error_median_m_s=c.velocity_error_median_m_s, report=c)
+    print(f"  {({k: v for k, v in row.items() if k != 'report'})}", file=sys.stderr,
+          flush=True)
     return row
 
 
@@ -57,8 +58,11 @@ def _fmt(x, spec="{:.3f}"):
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="crs_fig7 only")
+    parser.add_argument("--only", choices=("crs_fig7", "crs_two_people"), help="one scenario")
     args = parser.parse_args(argv)
     names = ("crs_fig7",) if args.quick else ("crs_fig7", "crs_two_people")
+    if args.only:
+        names = (args.only,)
     for name in names:
         rows = [_row("truth", LoadScenario(name)),
                 _row("camera (0.09 s)", LoadScenario(f"{name}_camera"))]
@@ -78,6 +82,14 @@ def main(argv=None) -> int:
                   f"| {_fmt(r.get('excess_p95_m'))} "
                   f"| {_fmt(r.get('velocity_error_median_m_s'), '{:.2f}')} "
                   f"| {_fmt(r['real_time_factor'], '{:.2f}')} |")
+        c = rows[1]["report"]  # the camera scenario as it is
+        print(f"\n{name}_camera: {c.frames_in_view} frames in view, covered at "
+              f"{100 * c.margin_m:.0f} cm: {c.covered_fraction:.1%} (every true sphere: "
+              f"{c.covered_fraction_all:.1%}); margin needed p99 {100 * c.margin_p99_m:.1f} cm "
+              f"(max {100 * c.margin_max_m:.1f}); distance excess median / p95 / max "
+              f"{100 * c.distance_excess_median_m:.1f} / {100 * c.distance_excess_p95_m:.1f} / "
+              f"{100 * c.distance_excess_max_m:.1f} cm; velocity error median / p95 "
+              f"{c.velocity_error_median_m_s:.2f} / {c.velocity_error_p95_m_s:.2f} m/s")
     return 0
 
 

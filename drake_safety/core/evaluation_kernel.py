@@ -26,19 +26,13 @@ import numpy as np
 from numba import types
 
 from drake_safety.core import chain, kernels
+from drake_safety.core.chain import _B2, _F1, _F2, _F3, _I1, _W2, _W3
 from drake_safety.core.kernels import _compiled
 
 #: ``evaluate_state`` status codes.
 OK, MASS_MATRIX_REFUSED, VELOCITY_OVERFLOW, NONFINITE_STATE = 0, 1, 2, 3
 
-_F1 = types.Array(types.float64, 1, "C", readonly=True)
-_F2 = types.Array(types.float64, 2, "C", readonly=True)
-_F3 = types.Array(types.float64, 3, "C", readonly=True)
-_I1 = types.Array(types.int64, 1, "C", readonly=True)
-_B2 = types.Array(types.boolean, 2, "C", readonly=True)
 _W1 = types.Array(types.float64, 1, "C")
-_W2 = types.Array(types.float64, 2, "C")
-_W3 = types.Array(types.float64, 3, "C")
 _F = types.float64
 
 _SIG = (
@@ -72,7 +66,8 @@ def evaluate_state(q, v, parent, joint_type, axis, X_PF, X_MB, q_index, ancestor
         effective masses and ``region`` (M,) the obstacle sphere's region code per row.
         status OK; MASS_MATRIX_REFUSED when the Cholesky kernel refuses M (not exactly
         symmetric or not positive definite: the caller solves in NumPy and calls the
-        step-by-step path); VELOCITY_OVERFLOW when an approach velocity is not finite.
+        step-by-step path); VELOCITY_OVERFLOW when an approach velocity (or any other term:
+        the factors, DI, dd/dq) is not finite.
         NONFINITE_STATE (and nothing computed) when q or v holds NaN or inf.
         ``summary`` is written only with status OK.
     """
@@ -120,9 +115,10 @@ def evaluate_state(q, v, parent, joint_type, axis, X_PF, X_MB, q_index, ancestor
         return MASS_MATRIX_REFUSED, ints, floats, np.empty((0, 5 + n)), m_u, region
     terms = kernels.danger_terms(J, v, v_h, u, distance, m_u, weight, d_floor, d_max, k_d,
                                  v_min, k_v, v_clip, i_max)
-    for k in range(m):
-        if not np.isfinite(terms[k, 0]):
-            return VELOCITY_OVERFLOW, ints, floats, terms, m_u, region
+    for k in range(m):  # every term (v, the factors, DI, dd/dq): a NaN DI must never pass
+        for c in range(terms.shape[1]):
+            if not np.isfinite(terms[k, c]):
+                return VELOCITY_OVERFLOW, ints, floats, terms, m_u, region
     if summary.shape[0] >= 2:
         d_min = np.inf
         for k in range(m):

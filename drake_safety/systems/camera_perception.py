@@ -32,22 +32,24 @@ without data makes the whole frame unused (a camera's failure is never hidden by
 view).
 
 A person out of view is not "no person": the tracker keeps a track it no longer sees, grown by
-``tracker.unseen_growth_m_s`` times the time unseen, for ``tracker.track_timeout_s``. Two
-exceptions, both for a body still in view under another track, judged by the spheres seen in
-the frame (tracks updated by a detection) coming within ``tracker.gate_m`` (surface to
-surface) of the unseen track's last spheres: two people whose hands meet make one cluster (a
-new track) and split again later, and a limb that an occlusion cut off and hid again leaves a
-track of its own. Such an unseen track is left out of the output at once (grown, it would
-soon engulf the arm and make the planner flail at a phantom) and never holds it.
+``tracker.unseen_growth_m_s`` times the time unseen, for ``tracker.track_timeout_s``. One
+exception: an unseen track at least half of whose last sphere centres lie inside the spheres
+seen in this frame (grown by a voxel and ``pipeline.radius_margin_m``) is the same body seen
+under another track (two people whose hands meet make one cluster, a new track, and split
+again later): it is left out of the output at once (grown, it would soon engulf the arm and
+make the planner flail at a phantom) and never holds it. A track that is merely near a body
+seen (a second person occluded behind the first) is not contained and is kept.
 
-Otherwise, when a track times out and any of its grown spheres reaches into the ``ReachZone``
-(centred at the arm's base, radius the arm's reach + ``safety.d_max``: where a person could be
-in danger whatever the arm does), the output is held: frames are still processed but nothing
-is delivered (stale => controlled stop) until a person is seen again: a track newer than the
-hold, or a seen sphere within ``gate_m`` of a held track's last spheres (the person back where
-he vanished). A track lost outside the zone is dropped. Without a zone every lost track holds
-(the conservative default). The grown spheres decide because they are where the person may
-be by now: with the defaults (1 s, 2 m/s) a track lost within about 2 m of the zone holds.
+When a track times out (in any frame, with or without data: a person lost during a dropout
+counts) and any of its grown spheres reaches into the ``ReachZone`` (centred at the arm's
+base, radius the arm's reach + ``safety.d_max``: where a person could be in danger whatever
+the arm does), the output is held: frames are still processed but nothing is delivered
+(stale => controlled stop) until something is seen where the lost person may be by now: a
+sphere seen within ``gate_m`` + ``unseen_growth_m_s`` times the time since he was last seen of
+a held track's last spheres. Someone seen far from there does not end the hold. A track lost
+outside the zone is dropped. Without a zone every lost track holds (the conservative
+default). The grown spheres decide because they are where the person may be by now: with the
+defaults (1 s, 2 m/s) a track lost within about 2 m of the zone holds.
 
 Warm-up: the camera runs before the simulation starts. The world is at rest before t = 0 (the
 arm at its initial state, people and obstacles hold still before their first keyframe), so a
@@ -126,6 +128,24 @@ def _near(track, seen: SphereSet, gap_m: float) -> bool:
         return False
     d = np.linalg.norm(track.centres[:, None, :] - seen.p_WC[None], axis=2)
     return bool((d - track.radii[:, None] - seen.radii[None] <= gap_m).any())
+
+
+#: An unseen track is the same body seen under another track when at least this share of
+#: its last sphere centres lies inside the seen spheres (grown by a voxel and the margin).
+CONTAINED_FRACTION = 0.5
+
+
+def _contained(track, seen: SphereSet, tolerance_m: float) -> bool:
+    """Whether the seen spheres (grown by tolerance_m) contain at least CONTAINED_FRACTION
+    of the track's last sphere centres: the same body, now seen under another track (two
+    people merged into one cluster and split again, a limb cut off by an occlusion). A
+    person merely standing near a body that is seen (occluded behind it) is not contained:
+    his centres lie behind the seen surfaces' spheres."""
+    if not len(seen) or not len(track.radii):
+        return False
+    d = np.linalg.norm(track.centres[:, None, :] - seen.p_WC[None], axis=2)
+    inside = (d <= seen.radii[None] + tolerance_m).any(axis=1)
+    return bool(inside.mean() >= CONTAINED_FRACTION)
 
 
 def _inside(t: float, windows: np.ndarray) -> np.ndarray:
@@ -333,6 +353,8 @@ class CameraPerception(LeafSystem):
         self._reach_zone = reach_zone
         self._tracker = PersonTracker(config.tracker, per_sphere_velocity=False)
         self._gate = float(config.tracker.gate_m)
+        self._growth = float(config.tracker.unseen_growth_m_s)
+        self._contain_tol = float(config.pipeline.radius_margin_m + config.pipeline.voxel_size_m)
         self._warmup = math.ceil(latency * self._fps - 1e-9) + 1
         self._intrinsics, self._pipelines = [], []
         for camera in cameras:
@@ -489,15 +511,15 @@ class CameraPerception(LeafSystem):
         seen = _seen_spheres(out)
         spheres = self._without_accounted(tracker_state, out, seen)
         hold_from, held_tracks = old.hold_from_id, old.held_tracks
-        if usable and out.lost:
+        if out.lost:  # also in frames without data: nothing seen accounts for them then
             lost = self._unaccounted(old.tracker, out, seen)
             if lost:
                 hold_from = old.tracker.next_id if hold_from is None else hold_from
                 held_tracks = held_tracks + lost
-        if hold_from is not None and usable and (
-                (len(out.spheres) and int(out.spheres.obstacle_ids.max()) >= hold_from)
-                or any(_near(track, seen, self._gate) for track in held_tracks)):
-            hold_from, held_tracks = None, ()  # a person seen again
+        if hold_from is not None and usable and any(
+                _near(track, seen, self._gate + self._growth * (t - track.last_seen))
+                for track in held_tracks):
+            hold_from, held_tracks = None, ()  # seen where the lost person may be by now
         used = usable and hold_from is None
         queue = old.queue
         release = math.nan
@@ -515,16 +537,15 @@ class CameraPerception(LeafSystem):
                            (old.log, record), held_tracks)
 
     def _without_accounted(self, tracker: TrackerState, out, seen: SphereSet) -> SphereSet:
-        """``out.spheres`` without the unseen tracks that a seen sphere comes within
-        ``gate_m`` of: the same body seen under another track (two people merged into one
-        cluster and split again, a limb split off by an occlusion), whose growing copy would
-        otherwise engulf the arm. An unseen track far from everything seen (a person out of
-        view) stays, grown."""
+        """``out.spheres`` without the unseen tracks the spheres seen contain (``_contained``):
+        the same body seen under another track (two people merged into one cluster and split
+        again), whose growing copy would otherwise engulf the arm. Any other unseen track (a
+        person out of view, or occluded next to one seen) stays, grown."""
         if not out.unseen or not len(seen):
             return out.spheres
         unseen = set(out.unseen)
         drop = [t.track_id for t in tracker.tracks
-                if t.track_id in unseen and _near(t, seen, self._gate)]
+                if t.track_id in unseen and _contained(t, seen, self._contain_tol)]
         if not drop:
             return out.spheres
         s = out.spheres
@@ -535,9 +556,8 @@ class CameraPerception(LeafSystem):
     def _unaccounted(self, tracker: TrackerState, out, seen: SphereSet) -> tuple:
         """The tracks lost at this update (``out.lost``; ``tracker`` is the state before it)
         that hold the output: those whose grown spheres (``out.lost_spheres``) reach into the
-        reach zone and whose last spheres no sphere seen in this frame comes within
-        ``gate_m`` of (such a track is a part of a body still in view, split off or merged
-        by occlusion, not a person gone)."""
+        reach zone and that the spheres seen in this frame do not contain (a contained track
+        is a body still in view under another track, not a person gone)."""
         lost = set(out.lost)
         held = []
         for track in tracker.tracks:
@@ -550,7 +570,7 @@ class CameraPerception(LeafSystem):
                                   grown.obstacle_ids[rows], grown.stamp)
                 if not self._reach_zone.touches(grown):
                     continue
-            if not _near(track, seen, self._gate):
+            if not _contained(track, seen, self._contain_tol):
                 held.append(track)
         return tuple(held)
 
