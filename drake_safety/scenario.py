@@ -201,6 +201,9 @@ class CameraPipelineConfig:
     #: Merge the voxel spheres that lie behind one another along the camera ray into one
     #: conservative sphere per run (fewer spheres, a larger envelope).
     merge_along_rays: bool = True
+    #: A frame with a smaller share of valid returns is "empty" (no data: a covered lens, IR
+    #: wash-out); the CRS camera scenes have 0.22-0.35.
+    min_valid_fraction: float = 0.02
 
 
 @dataclasses.dataclass
@@ -627,6 +630,9 @@ def _validate_cameras_and_tracker(p: PerceptionConfig, where: str,
         _require(_finite([v]) and (v > low if strict else v >= low), where,
                  f"perception.pipeline.{name}", f"must be {'>' if strict else '>='} {low}, "
                  f"got {v}")
+    _require(_finite([q.min_valid_fraction]) and 0 <= q.min_valid_fraction < 1, where,
+             "perception.pipeline.min_valid_fraction",
+             f"must be in [0, 1), got {q.min_valid_fraction}")
     tr = p.tracker
     for name, strict in (("process_noise", True), ("measurement_noise_m", True),
                          ("gate_m", True), ("track_timeout_s", True),

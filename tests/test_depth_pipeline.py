@@ -653,6 +653,23 @@ def test_frames_with_nan_inf_or_negative_depths_are_invalid(noisy_pipeline, pers
     assert result.valid_fraction == pytest.approx(np.mean(depth > 0.0) - (bad > 0) / depth.size)
 
 
+def test_a_nearly_blank_frame_is_empty(noisy_pipeline, person_depth):
+    """A frame with fewer valid returns than pipeline.min_valid_fraction (2 %: a covered
+    lens, wash-out) is no data ("empty"), even with a person in its few valid pixels."""
+    depth = np.zeros(K.shape, np.float32)
+    keep = np.zeros(K.shape, bool)
+    keep[::8, ::8] = True  # 1.6 % of the pixels keep their return
+    depth[keep] = np.asarray(person_depth)[keep]
+    result = noisy_pipeline.process(depth, *NO_ROBOT)
+    assert result.status == "empty" and result.detections == ()
+    assert result.valid_fraction == pytest.approx(keep.mean(), abs=1e-3)
+    assert result.valid_fraction < 0.02
+    depth[::4, ::4] = np.asarray(person_depth)[::4, ::4]  # 6.3 %: judged as usual
+    assert noisy_pipeline.process(depth, *NO_ROBOT).status == "ok"
+    with pytest.raises(ValueError, match="min_valid_fraction"):
+        DepthPipeline(K, X_WC, CameraPipelineConfig(min_valid_fraction=1.0), CAMERA)
+
+
 def test_all_zero_frame_is_empty(noisy_pipeline):
     result = noisy_pipeline.process(np.zeros(K.shape, np.float32), *NO_ROBOT)
     assert (result.status, result.detections, result.valid_fraction) == ("empty", (), 0.0)

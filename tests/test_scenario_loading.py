@@ -140,6 +140,8 @@ CAMERA = "perception: {kind: camera, stale_timeout_s: 0.2, cameras: [%s]}"
     ("perception: {tracker: {measurement_noise_m: 0}}",
      "perception.tracker.measurement_noise_m", "> 0"),
     ("perception: {tracker: {gate_m: -1}}", "perception.tracker.gate_m", "> 0"),
+    ("perception: {pipeline: {min_valid_fraction: 1.0}}",
+     "perception.pipeline.min_valid_fraction", "in [0, 1)"),
     ("perception: {tracker: {track_timeout_s: 0}}", "perception.tracker.track_timeout_s",
      "> 0"),
     ("perception: {tracker: {unseen_growth_m_s: -1}}", "perception.tracker.unseen_growth_m_s",

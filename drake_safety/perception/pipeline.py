@@ -5,7 +5,9 @@ of one camera goes through ``DepthPipeline.process``:
 
 1. Status. A frame with NaN, +-inf or negative depths is "invalid" (after the stereo noise model
    "no return" is 0; a real driver never sends NaN, and a frame that does is not trustworthy);
-   a frame with no return at all (e.g. all zeros) is "empty". Neither is processed further.
+   a frame with no return at all (e.g. all zeros), or with fewer valid returns than
+   ``pipeline.min_valid_fraction`` of its pixels (a covered lens, IR wash-out), is "empty".
+   Neither is processed further.
 2. Foreground (``BackgroundModel``). The background is the per-pixel median of the valid returns
    of frames captured without people; a pixel never valid there (too far, a hole in every frame)
    is "far", so any valid return in it is foreground. A pixel is foreground when its return z
@@ -634,7 +636,8 @@ class FrameResult:
             MAX_CLOUD_POINTS, evenly decimated in pixel order.
         valid_fraction: fraction of the frame's pixels with a valid return (finite, > 0).
         status: "ok"; "invalid" (NaN, inf or negative depths present: nothing processed);
-            "empty" (no valid return at all, e.g. an all-zero frame).
+            "empty" (no valid return at all, e.g. an all-zero frame, or fewer than
+            ``min_valid_fraction`` of the pixels).
     """
 
     detections: tuple
@@ -691,6 +694,10 @@ class DepthPipeline:
         self._min_points = _check_min_points(pipeline.min_cluster_points,
                                              "pipeline.min_cluster_points")
         self._merge = pipeline.merge_along_rays
+        self._min_valid = float(pipeline.min_valid_fraction)
+        if not 0.0 <= self._min_valid < 1.0:
+            raise ValueError(f"pipeline.min_valid_fraction must lie in [0, 1), got "
+                             f"{pipeline.min_valid_fraction}")
         if not isinstance(self._merge, bool):
             raise ValueError("pipeline.merge_along_rays must be a bool, got "
                              f"{pipeline.merge_along_rays!r}")
@@ -758,8 +765,8 @@ class DepthPipeline:
             fraction = n_valid / d.size
             if not finite.all() or (d < 0.0).any():
                 return FrameResult((), np.zeros((0, 3)), fraction, "invalid")
-        if n_valid == 0:
-            return FrameResult((), np.zeros((0, 3)), 0.0, "empty")
+        if n_valid == 0 or fraction < self._min_valid:  # nothing, or too little, to trust
+            return FrameResult((), np.zeros((0, 3)), fraction, "empty")
         s = self._stride
         ds = d[::s, ::s]
         foreground = (ds > 0.0) & (ds < self._threshold)
