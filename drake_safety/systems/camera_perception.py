@@ -82,10 +82,11 @@ from pydrake.systems.sensors import ImageDepth32F
 from drake_safety.core.spheres import SphereSet
 from drake_safety.perception.camera_model import apply_stereo_noise
 from drake_safety.perception.depth_camera import CameraIntrinsicsOf, CameraPoseOf
+from drake_safety.perception.fault_windows import TIME_TOLERANCE_S, FaultWindows
 from drake_safety.perception.pipeline import DepthPipeline
 from drake_safety.perception.tracker import PersonTracker, TrackerState
 from drake_safety.scenario import PerceptionConfig
-from drake_safety.systems.sphere_perception import NO_SAMPLE_STAMP, TIME_TOLERANCE_S
+from drake_safety.systems.sphere_perception import NO_SAMPLE_STAMP
 
 #: A frame's status in the log. "ok": every camera gave data; "dropped": a camera's frame was
 #: lost; "frozen": a camera repeated its last frame; "invalid": NaN/inf depth (or a
@@ -97,19 +98,6 @@ FRAME_COUNT_KEYS = ("frames", "used", "dropped", "frozen", "invalid", "empty", "
 
 #: The camera statuses, worst first: a frame's status is its worst camera's.
 _STATUS_ORDER = ("invalid", "empty", "frozen", "dropped", "ok")
-
-
-def _windows(name: str, value, width: int) -> np.ndarray:
-    """(K, width) array of finite [start, end(, extra)] rows with end > start."""
-    rows = [tuple(w) for w in value]
-    if any(len(w) != width for w in rows):
-        raise ValueError(f"PerceptionConfig.{name} must be lists of {width} numbers, got {value}")
-    a = np.array(rows, dtype=float).reshape(-1, width)
-    if not np.isfinite(a).all() or (a[:, 1] <= a[:, 0]).any():
-        raise ValueError(f"PerceptionConfig.{name} must be finite with end > start, got {value}")
-    if width == 3 and (a[:, 2] < 0).any():
-        raise ValueError(f"PerceptionConfig.{name}: the extra latency must be >= 0, got {value}")
-    return a
 
 
 def _seen_spheres(out) -> SphereSet:
@@ -146,13 +134,6 @@ def _contained(track, seen: SphereSet, tolerance_m: float) -> bool:
     d = np.linalg.norm(track.centres[:, None, :] - seen.p_WC[None], axis=2)
     inside = (d <= seen.radii[None] + tolerance_m).any(axis=1)
     return bool(inside.mean() >= CONTAINED_FRACTION)
-
-
-def _inside(t: float, windows: np.ndarray) -> np.ndarray:
-    """Which windows [start, end) contain t (tolerant of event-time round-off)."""
-    if not len(windows):
-        return np.zeros(0, bool)
-    return (t >= windows[:, 0] - TIME_TOLERANCE_S) & (t < windows[:, 1] - TIME_TOLERANCE_S)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -342,11 +323,7 @@ class CameraPerception(LeafSystem):
         self._period = 1.0 / self._fps
         self._latency = latency
         self._drop_probability = p
-        self._dropouts = _windows("dropouts", config.dropouts, 2)
-        self._frozen = _windows("frozen", config.frozen, 2)
-        self._invalid = _windows("invalid", config.invalid, 2)
-        self._zero = _windows("zero_frames", config.zero_frames, 2)
-        self._spikes = _windows("latency_spikes", config.latency_spikes, 3)
+        self._windows = FaultWindows.FromConfig(config)
         self._evaluation = evaluation
         self._radii = np.asarray(evaluation.spheres.radii, float)
         self._nq = evaluation.nq
@@ -441,14 +418,11 @@ class CameraPerception(LeafSystem):
     def in_window(self, kind: str, t: float) -> bool:
         """Whether t lies in a fault window of ``kind`` (dropouts, frozen, invalid,
         zero_frames, latency_spikes)."""
-        table = {"dropouts": self._dropouts, "frozen": self._frozen, "invalid": self._invalid,
-                 "zero_frames": self._zero, "latency_spikes": self._spikes}
-        return bool(_inside(t, table[kind]).any())
+        return self._windows.holds(kind, t)
 
     def extra_latency(self, t: float) -> float:
         """The latency spike of a frame captured at t [s] (the largest window's)."""
-        hit = _inside(t, self._spikes)
-        return float(self._spikes[hit, 2].max()) if hit.any() else 0.0
+        return self._windows.extra_latency(t)
 
     # ---------------------------------------------------------------------------- frames
 
@@ -456,7 +430,7 @@ class CameraPerception(LeafSystem):
         return math.floor(t * self._fps + 1e-6)
 
     def _dropped(self, tick: int, camera: int, t: float) -> bool:
-        if _inside(t, self._dropouts).any():
+        if self._windows.holds("dropouts", t):
             return True
         if self._drop_probability <= 0.0:
             return False
@@ -468,13 +442,13 @@ class CameraPerception(LeafSystem):
         camera = self._cameras[i]
         if self._dropped(tick, i, t):
             return None
-        if last is not None and _inside(t, self._frozen).any():
+        if last is not None and self._windows.holds("frozen", t):
             return last
-        if _inside(t, self._zero).any():
+        if self._windows.holds("zero_frames", t):
             return np.zeros(self._intrinsics[i].shape, np.float32)
         frame = apply_stereo_noise(raw(), self._intrinsics[i], camera.noise,
                                    tick + self._warmup, camera.min_depth_m, camera.max_depth_m)
-        if _inside(t, self._invalid).any():
+        if self._windows.holds("invalid", t):
             frame[::7, ::5] = np.nan
             frame[3::7, 2::5] = np.inf
         return frame

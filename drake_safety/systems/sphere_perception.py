@@ -83,41 +83,18 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from drake_safety.core.spheres import SphereSet, _kernels
+from drake_safety.perception.fault_windows import TIME_TOLERANCE_S, FaultWindows
 from drake_safety.perception.tracker import Detection, PersonTracker, TrackerState
 from drake_safety.scenario import PerceptionConfig
 
 #: Stamp of the output before any sample is old enough to be delivered [s].
 NO_SAMPLE_STAMP = -1e9
 
-#: Tolerance [s] of the time comparisons (latency and windows) against event-time round-off.
-TIME_TOLERANCE_S = 1e-9
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
     a.setflags(write=False)
     return a
-
-
-def _windows(config: PerceptionConfig, name: str, width: int = 2) -> np.ndarray:
-    """A window list of the config as a (D, width) array; raises ValueError if malformed.
-
-    Rows are [start, end) (and extra_s >= 0 for width 3), finite, with end > start."""
-    value = getattr(config, name)
-    form = "[start, end]" if width == 2 else "[start, end, extra_s]"
-    windows = [tuple(w) for w in value]
-    if any(len(w) != width for w in windows):
-        raise ValueError(f"PerceptionConfig.{name} must be {form} lists, got {value}")
-    d = np.array(windows, dtype=float).reshape(-1, width)
-    if not np.isfinite(d).all() or (d[:, 1] <= d[:, 0]).any() or (width == 3
-                                                                    and (d[:, 2] < 0).any()):
-        raise ValueError(f"PerceptionConfig.{name} must be finite {form} with end > start"
-                         + (" and extra_s >= 0" if width == 3 else "") + f", got {value}")
-    return d
-
-
-def _in(windows: np.ndarray, t: float) -> np.ndarray:
-    """Which windows [start, end) hold t (bool per row)."""
-    return (t >= windows[:, 0] - TIME_TOLERANCE_S) & (t < windows[:, 1] - TIME_TOLERANCE_S)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -183,10 +160,7 @@ class SpherePerception(LeafSystem):
                              "apply to kind 'camera' only")
         self._config = config
         self._period = 1.0 / config.rate_hz
-        self._dropouts = _windows(config, "dropouts")
-        self._frozen = _windows(config, "frozen")
-        self._invalid = _windows(config, "invalid")
-        self._spikes = _windows(config, "latency_spikes", width=3)
+        self._windows = FaultWindows.FromConfig(config)
         self._tracker = PersonTracker(config.tracker, per_sphere_velocity=True,
                                       velocity_filter_s=config.velocity_filter_s)
         self._groups_cache = None
@@ -216,7 +190,7 @@ class SpherePerception(LeafSystem):
 
     def in_dropout(self, t: float) -> bool:
         """Whether t lies in a dropout window [start, end)."""
-        return bool(len(self._dropouts) and _in(self._dropouts, t).any())
+        return self._windows.holds("dropouts", t)
 
     def fault_at(self, t: float, tick: int) -> str | None:
         """The fault injected at sampling time t (tick index ``tick``): "dropout", "drop"
@@ -226,20 +200,15 @@ class SpherePerception(LeafSystem):
         p = self._config.drop_probability
         if p > 0 and self._rng(tick, stream=1).random() < p:
             return "drop"
-        if len(self._frozen) and _in(self._frozen, t).any():
+        if self._windows.holds("frozen", t):
             return "frozen"
-        if len(self._invalid) and _in(self._invalid, t).any():
+        if self._windows.holds("invalid", t):
             return "invalid"
         return None
 
     def delivery_delay(self, t: float) -> float:
         """latency_s plus the largest extra_s of the latency spikes holding t [s]."""
-        extra = 0.0
-        if len(self._spikes):
-            hit = _in(self._spikes, t)
-            if hit.any():
-                extra = float(self._spikes[hit, 2].max())
-        return self._config.latency_s + extra
+        return self._config.latency_s + self._windows.extra_latency(t)
 
     def get_state(self, context) -> PerceptionState:
         """The perception state in this system's context."""

@@ -1,0 +1,64 @@
+"""The fault-injection windows of a ``PerceptionConfig``, for both perception kinds.
+
+``dropouts``, ``frozen``, ``invalid`` and ``zero_frames`` are [start, end) windows [s];
+``latency_spikes`` are [start, end, extra_s] (a sample taken in the window is delivered
+extra_s later). ``SpherePerception`` and ``CameraPerception`` read them through one
+``FaultWindows``, with one tolerance against event-time round-off.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+#: Tolerance [s] of the time comparisons (latency and windows) against event-time round-off.
+TIME_TOLERANCE_S = 1e-9
+
+#: The window lists of a PerceptionConfig, and their widths.
+WINDOW_KINDS = {"dropouts": 2, "frozen": 2, "invalid": 2, "zero_frames": 2,
+                "latency_spikes": 3}
+
+
+def _windows(config, name: str, width: int) -> np.ndarray:
+    """A window list of the config as a (D, width) array; raises ValueError if malformed.
+
+    Rows are [start, end) (and extra_s >= 0 for width 3), finite, with end > start."""
+    value = getattr(config, name)
+    form = "[start, end]" if width == 2 else "[start, end, extra_s]"
+    windows = [tuple(w) for w in value]
+    if any(len(w) != width for w in windows):
+        raise ValueError(f"PerceptionConfig.{name} must be {form} lists, got {value}")
+    d = np.array(windows, dtype=float).reshape(-1, width)
+    if not np.isfinite(d).all() or (d[:, 1] <= d[:, 0]).any() or (width == 3
+                                                                    and (d[:, 2] < 0).any()):
+        raise ValueError(f"PerceptionConfig.{name} must be finite {form} with end > start"
+                         + (" and extra_s >= 0" if width == 3 else "") + f", got {value}")
+    return d
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class FaultWindows:
+    """The windows of each kind (``WINDOW_KINDS``) as (D, width) arrays."""
+
+    windows: dict
+
+    @staticmethod
+    def FromConfig(config) -> FaultWindows:
+        """Raises ValueError for a malformed window (named with its field)."""
+        return FaultWindows({name: _windows(config, name, width)
+                             for name, width in WINDOW_KINDS.items()})
+
+    def holds(self, kind: str, t: float) -> bool:
+        """Whether a window of ``kind`` holds time t: start <= t < end."""
+        w = self.windows[kind]
+        return bool(len(w) and ((t >= w[:, 0] - TIME_TOLERANCE_S)
+                                & (t < w[:, 1] - TIME_TOLERANCE_S)).any())
+
+    def extra_latency(self, t: float) -> float:
+        """The largest extra_s of the latency spikes holding t (0 outside them) [s]."""
+        w = self.windows["latency_spikes"]
+        if not len(w):
+            return 0.0
+        hit = (t >= w[:, 0] - TIME_TOLERANCE_S) & (t < w[:, 1] - TIME_TOLERANCE_S)
+        return float(w[hit, 2].max()) if hit.any() else 0.0
