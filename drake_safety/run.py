@@ -165,13 +165,12 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
     log["ee_position"] = ToolPositions(station, scenario, log["measured_state"])
     replanner = station.GetSubsystemByName("replanner")
     records = replanner.records(replanner.GetMyContextFromRoot(context))
-    frames = _perception_frame_log(station, context)
+    frames, frame_counts = _camera_frames(station, context)
     if frames:  # log.npz keeps every frame's stamp, status and timing
         log.update(FrameLogArrays(frames))
     summary = Summarize(scenario, log, plant, wall, T, station,
                         truth.closest_contact(log["t"], log["measured_state"],
-                                              log["true_distances"]), records,
-                        _perception_counts(station, context))
+                                              log["true_distances"]), records, frame_counts)
     return RunResult(scenario, summary, log, diagram, meshcat, records, frames)
 
 
@@ -301,22 +300,14 @@ def _finite_or_none(x):
     return None if isinstance(x, float) and not math.isfinite(x) else x
 
 
-def _perception_frame_log(station, context) -> tuple:
-    """The camera's frame records (``CameraPerception.frame_log``), () for truth perception."""
-    if not station.HasSubsystemNamed("perception"):
-        return ()
+def _camera_frames(station, context) -> tuple[tuple, dict | None]:
+    """The camera's frame records and frame counts (``CameraPerception.frame_log`` and
+    ``frame_counts``); ((), None) for truth perception."""
     perception = station.GetSubsystemByName("perception")
-    log = getattr(perception, "frame_log", None)
-    return tuple(log(perception.GetMyContextFromRoot(context))) if log else ()
-
-
-def _perception_counts(station, context) -> dict | None:
-    """The perception system's own frame counts (the camera's ``frame_counts``), if any."""
-    if not station.HasSubsystemNamed("perception"):
-        return None
-    perception = station.GetSubsystemByName("perception")
-    counts = getattr(perception, "frame_counts", None)
-    return counts(perception.GetMyContextFromRoot(context)) if counts else None
+    if not hasattr(perception, "frame_log"):
+        return (), None
+    own = perception.GetMyContextFromRoot(context)
+    return tuple(perception.frame_log(own)), perception.frame_counts(own)
 
 
 def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: float,

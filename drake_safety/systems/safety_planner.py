@@ -274,27 +274,24 @@ class SafetyPlanner(LeafSystem):
         return dataclasses.replace(answer, status=PlanStatus.NO_SAFE_PATH, trajectory=None,
                                    reason=problem), None
 
-    def _fault_reasons(self, t, obstacles, reports) -> tuple[str, ...]:
-        """Each report's problems (the measured one's cover a non-finite measured state and
-        invalid obstacles; the others a non-finite plan), once each, and stale perception."""
-        reasons = []
+    def _fault_reasons(self, t, obstacles, reports) -> tuple[tuple[str, ...], int]:
+        """(reasons, fault_kind bits): each report's problems (the measured one's cover a
+        non-finite measured state and invalid obstacles; the others a non-finite plan), once
+        each, and stale perception. A problem of the obstacle set is invalid perception;
+        any other report problem an invalid robot state or plan."""
+        reasons, kind = [], 0
+        perceived = obstacles._problems  # noqa: SLF001 - computed once per set
         for r in reports:
             if r is not None:
-                reasons += [p for p in r.problems if p not in reasons]
+                for problem in r.problems:
+                    kind |= (FAULT_INVALID_PERCEPTION if problem in perceived
+                             else FAULT_INVALID_STATE)
+                    if problem not in reasons:
+                        reasons.append(problem)
         if t - obstacles.stamp > self._stale_timeout + 1e-9:
             reasons.append(f"perception is stale ({t - obstacles.stamp:.3f} s old)")
-        return tuple(reasons)
-
-    def _fault_kind(self, t, obstacles, reasons) -> int:
-        """The ``fault_kind`` bits of this tick's fault reasons (0 with none)."""
-        if not reasons:
-            return 0
-        stale = t - obstacles.stamp > self._stale_timeout + 1e-9
-        invalid = bool(obstacles._problems)  # noqa: SLF001 - computed once per set
-        kind = FAULT_STALE_PERCEPTION * stale + FAULT_INVALID_PERCEPTION * invalid
-        if len(reasons) > stale + (len(obstacles._problems) if invalid else 0):  # noqa: SLF001
-            kind |= FAULT_INVALID_STATE
-        return kind
+            kind |= FAULT_STALE_PERCEPTION
+        return tuple(reasons), kind
 
     def _evasive_step(self, q_c, v_c, report, M):
         """One tick of the safety trajectory from the commanded state (eqs 7, 8, 10): the
@@ -346,7 +343,7 @@ class SafetyPlanner(LeafSystem):
         else:
             WriteDangerSummary(None, x[o[6]:o[7]])
             commanded, M = evaluate(q_c, v_c, obstacles, t, with_mass_matrix=True)
-        reasons = self._fault_reasons(t, obstacles, (measured, planned, commanded))
+        reasons, fault_kind = self._fault_reasons(t, obstacles, (measured, planned, commanded))
         di_m = measured.max_di
         force = np.zeros(n)
 
@@ -398,7 +395,7 @@ class SafetyPlanner(LeafSystem):
                      acted.max_di if acted is not None else 0.0, modes.fault_active,
                      c.replans_executed, c.replans_rejected, c.replans_timed_out,
                      modes.pending is not None, plan.plan_id, plan.complete(t),
-                     self._fault_kind(t, obstacles, reasons), obstacles.stamp)
+                     fault_kind, obstacles.stamp)
         x[:n], x[n:2 * n], x[o[1]:o[2]] = q_c, v_c, force
         x[o[2]] = modes.mode
         x[o[4]:o[5]] = plan.state(t)
