@@ -534,6 +534,33 @@ def test_a_track_contained_in_the_spheres_seen_is_the_same_body(evaluation):
     assert _contained(inside, seen, 0.12)
     assert not _contained(behind, seen, 0.12)  # an occluded person next to a seen one
     assert not _contained(inside, SphereSet.empty(), 0.12)
+    # at least half of the centres: 1 of 2 is the same body, 1 of 3 is not
+    assert _contained(track([[1.0, 0.05, 1.0], [1.5, 0.0, 1.0]], [0.1, 0.1]), seen, 0.12)
+    assert not _contained(track([[1.0, 0.05, 1.0], [1.5, 0.0, 1.0], [1.5, 0.3, 1.0]],
+                                [0.1, 0.1, 0.1]), seen, 0.12)
+
+
+def test_a_held_person_is_seen_again_within_the_gate_plus_his_possible_walk(evaluation):
+    """The hold ends when something is seen within gate_m (0.4 m) + 2 m/s x the time since
+    the lost person was last seen of his last spheres, and not farther."""
+    from drake_safety.core.spheres import SphereSet
+    from drake_safety.perception.tracker import Track
+
+    perception = CameraPerception(_config(), evaluation, _background())
+    c = np.array([[2.0, 0.0, 1.0]])
+    lost = Track(3, -1, c, np.array([0.1]), np.array([-1]), np.zeros((1, 3)), np.zeros(3),
+                 c[0], (0.0, 0.0, 0.0), 1.0)  # last seen at t = 1 s
+
+    def seen_at(gap):  # one sphere (radius 0.1) whose surface is gap from the lost sphere's
+        return SphereSet(c + [[0.0, gap + 0.2, 0.0]], [0.1], np.zeros((1, 3)), [5], 2.0)
+
+    # 1 s later: within 0.4 + 2.0 = 2.4 m of surface distance
+    assert perception.seen_again((lost,), seen_at(0.3), 2.0)
+    assert perception.seen_again((lost,), seen_at(2.3), 2.0)
+    assert not perception.seen_again((lost,), seen_at(2.5), 2.0)
+    # at once (t = last seen): the gate alone
+    assert not perception.seen_again((lost,), seen_at(0.5), 1.0)
+    assert not perception.seen_again((), seen_at(0.0), 2.0)
 
 
 def test_without_a_reach_zone_every_lost_track_holds(evaluation):

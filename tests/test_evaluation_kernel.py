@@ -174,3 +174,22 @@ def test_summary_of_an_invalid_state_or_obstacle_set_is_no_danger_and_no_region(
         report = crs.evaluate(*args, summary=summary)
         assert not report.valid
         np.testing.assert_array_equal(summary, [0.0, 1e3, 0, 0, 0, -1, -1, -1])
+
+
+def test_an_overflowing_danger_index_with_finite_velocities_is_refused(crs):
+    """Not only the approach velocity: a DI that overflows (here through a region weight of
+    1e308 on a close, closing hand) makes the evaluation refuse, never report inf as DI."""
+    plant, spheres = crs.plant, crs.spheres
+    heavy = DangerEvaluation(plant, spheres, TABLE2, 6.0, region_weights={"hand": 1e308})
+    rng = np.random.default_rng(12)
+    q = rng.uniform(-1, 1, 6)
+    c = heavy.robot_sphere_centres(q)[5]
+    near = SphereSet([c + [0.0, 0.0, 0.12]], [0.05], [[0.0, 0.0, -1.0]], [0], 0.0,
+                     regions=[9])  # a hand 7 cm above a robot sphere, coming down at 1 m/s
+    M = np.ascontiguousarray(heavy.mass_matrix(q))
+    status, _, _, terms, _, _ = _call(heavy, q, np.zeros(6), near, M)
+    assert status == evaluation_kernel.VELOCITY_OVERFLOW
+    assert np.isfinite(terms[:, 0]).all() and not np.isfinite(terms[:, 4]).all()
+    for report in (heavy.evaluate(q, np.zeros(6), near),
+                   heavy._step_by_step(q, np.zeros(6), near, 0.0, False)[0]):
+        assert not report.valid and report.max_di == 0.0

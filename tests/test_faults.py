@@ -185,3 +185,16 @@ def test_a_nan_robot_state_fault_is_named_in_the_summary():
         {"start_s": 1e-3, "end_s": 3e-3,
          "reasons": ["stale perception", "invalid robot state or plan"]},
         {"start_s": 4e-3, "end_s": None, "reasons": ["invalid perception"]}]
+
+
+def test_ticks_before_the_first_sample_do_not_count_as_perception_frames():
+    """With 20 ms of latency the first ticks have no sample (stamp NO_SAMPLE_STAMP): they
+    are a fault, but neither a delivered frame nor an age of 1e9 s."""
+    scenario = LoadScenario("planar_pass", overrides=["perception.latency_s=0.02"])
+    r = SimulateScenario(scenario, duration=0.3)
+    stamps = SafetyPlanner.status_field(r.log["status"], "perception_stamp")
+    assert (stamps < -1e8).any()  # the first ticks saw no sample
+    frames = r.summary["perception_frames"]
+    assert 0.02 <= frames["max_age_s"] <= 0.0215  # latency + one 1 kHz sample period
+    assert 270 <= frames["delivered"] <= 281  # 1 kHz samples delivered by 0.3 s
+    assert r.summary["fault_intervals"][0]["start_s"] <= 0.002  # the log lags a tick

@@ -490,10 +490,8 @@ class CameraPerception(LeafSystem):
             if lost:
                 hold_from = old.tracker.next_id if hold_from is None else hold_from
                 held_tracks = held_tracks + lost
-        if hold_from is not None and usable and any(
-                _near(track, seen, self._gate + self._growth * (t - track.last_seen))
-                for track in held_tracks):
-            hold_from, held_tracks = None, ()  # seen where the lost person may be by now
+        if hold_from is not None and usable and self.seen_again(held_tracks, seen, t):
+            hold_from, held_tracks = None, ()
         used = usable and hold_from is None
         queue = old.queue
         release = math.nan
@@ -509,6 +507,12 @@ class CameraPerception(LeafSystem):
             q=np.array(q, float), wall_time_s=time.perf_counter() - start)
         return CameraState(tick, queue, tracker_state, tuple(last), hold_from,
                            (old.log, record), held_tracks)
+
+    def seen_again(self, held_tracks, seen: SphereSet, t: float) -> bool:
+        """Whether something seen at time t is where a held (lost) person may be by now:
+        within ``gate_m`` + ``unseen_growth_m_s`` (t - last seen) of his last spheres."""
+        return any(_near(track, seen, self._gate + self._growth * (t - track.last_seen))
+                   for track in held_tracks)
 
     def _without_accounted(self, tracker: TrackerState, out, seen: SphereSet) -> SphereSet:
         """``out.spheres`` without the unseen tracks the spheres seen contain (``_contained``):
