@@ -24,6 +24,7 @@ distance than a hand.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 
 import numpy as np
@@ -95,9 +96,10 @@ class DangerReport:
     def valid(self) -> bool:
         return not self.problems
 
-    @property
+    @functools.cached_property
     def max_di(self) -> float:
-        """The largest DI (0 with no critical points)."""
+        """The largest DI (0 with no critical points); computed once per report (a report
+        is immutable), as the safety planner reads it several times per tick."""
         return float(self.di.max()) if self.di.size else 0.0
 
     @property

@@ -216,7 +216,9 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
         raise ScenarioError(f"{where}: perception.cameras: kind camera needs a camera")
     humans = add(HumanBodies(scenario.humans,
                              scene_graph if (meshcat is not None or camera) else None,
-                             people=scenario.people), "human_bodies")
+                             people=scenario.people,
+                             sample_period=scenario.simulation.control_period),
+                 "human_bodies")
     if humans.source_id() is not None:
         poses = humans.geometry_pose_output
         if camera:  # one Python pose call per frame, not per plant step (depth_camera.py)

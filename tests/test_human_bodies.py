@@ -583,3 +583,63 @@ def test_headless_bodies_skip_the_part_poses_and_agree(with_people):
             np.testing.assert_allclose(b.part_poses[k][1], p_WF, rtol=0, atol=1e-15)
             v_WR = PersonModel(cfg).evaluate(t, frames=False).v_WR
             np.testing.assert_array_equal(headless.body_velocities_at(t)[2 + k], v_WR)
+
+
+# -------------------------------------------------------------- the sampled table (1 kHz path)
+
+
+def test_sampled_table_matches_the_direct_evaluation_on_its_grid():
+    period = 1e-3
+    sampled = HumanBodies(HUMANS + [STILL], None, people=PEOPLE + [BUSY_PERSON],
+                          sample_period=period)
+    direct = HumanBodies(HUMANS + [STILL], None, people=PEOPLE + [BUSY_PERSON])
+    block = HumanBodies.TABLE_BLOCK
+    # both sides of a block boundary, keyframes, and the grid's own float times
+    ticks = [0, 1, 450, block - 1, block, block + 1, 2 * block + 7]
+    for k in ticks:
+        t = k * period
+        got = sampled.true_spheres_at(t)
+        want = direct.true_spheres_at(t)
+        assert got.stamp == t and got.problems() == []
+        np.testing.assert_allclose(got.p_WC, want.p_WC, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(got.v_WC, want.v_WC, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(got.radii, want.radii)
+        np.testing.assert_array_equal(got.obstacle_ids, want.obstacle_ids)
+        np.testing.assert_array_equal(got.regions, want.regions)
+        assert not got.p_WC.flags.writeable and not got.v_WC.flags.writeable
+    # the port reads the same table as true_spheres_at
+    context = sampled.CreateDefaultContext()
+    context.SetTime(450 * period)
+    port = sampled.true_spheres_output.Eval(context)
+    np.testing.assert_array_equal(port.p_WC, sampled.true_spheres_at(450 * period).p_WC)
+    assert sampled._table[0] == 0  # noqa: SLF001 - the block of tick 450 is the one kept
+
+
+def test_sampled_table_is_used_on_the_grid_only():
+    sampled = HumanBodies(HUMANS, None, people=PEOPLE, sample_period=1e-3)
+    assert sampled._sampled_spheres(0.25) is not None  # noqa: SLF001
+    for t in (0.2505, 1.0 / 30.0, -1e-3):  # off the grid, or before it: evaluated directly
+        assert sampled._sampled_spheres(t) is None  # noqa: SLF001
+        np.testing.assert_array_equal(sampled.true_spheres_at(t).p_WC,
+                                      sampled._snapshot_at(t).spheres.p_WC)  # noqa: SLF001
+    assert HumanBodies(HUMANS, None)._sampled_spheres(0.25) is None  # noqa: SLF001
+
+
+def test_sampled_table_with_a_non_finite_value_falls_back_to_the_direct_evaluation():
+    sampled = HumanBodies([], None, people=PEOPLE, sample_period=1e-3)
+    model = sampled.person_models[0]
+
+    def corrupt(times, p_out, v_out=None):
+        p_out[...] = np.nan
+        if v_out is not None:
+            v_out[...] = 0.0
+    model.spheres_into = corrupt
+    spheres = sampled.true_spheres_at(0.1)
+    assert np.isfinite(spheres.p_WC).all()  # the direct evaluation, not the table
+    np.testing.assert_array_equal(spheres.p_WC, sampled._snapshot_at(0.1).spheres.p_WC)  # noqa: SLF001
+
+
+@pytest.mark.parametrize("period", [0.0, -1e-3, math.inf, math.nan])
+def test_sampled_table_period_validation(period):
+    with pytest.raises(ValueError, match="sample_period"):
+        HumanBodies(HUMANS, None, sample_period=period)

@@ -1262,3 +1262,12 @@ def test_split_state_and_split_summary_by_hand(arm):
     np.testing.assert_array_equal(log["max_danger_index"], [[0.5], [0.0]])
     np.testing.assert_array_equal(log["min_distance"], [[0.2], [1e3]])
     np.testing.assert_array_equal(log["obstacle_region"], [[2], [-1]])
+
+
+def test_max_abs_of_a_small_vector():
+    from drake_safety.systems.safety_planner import _max_abs
+
+    assert _max_abs(np.array([0.1, -0.7, 0.3])) == 0.7
+    assert _max_abs(np.array([0.1, 0.9, -0.3])) == 0.9
+    assert _max_abs(np.array([-0.2])) == 0.2
+    assert _max_abs(np.zeros(0)) == 0.0

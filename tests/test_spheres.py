@@ -275,6 +275,26 @@ def test_moved_keeps_ids_and_regions_and_records_problems():
         base.moved(np.zeros((3, 3)), np.zeros((3, 3)), 0.0)
 
 
+def test_moved_checked_keeps_the_callers_arrays_and_otherwise_is_moved():
+    base = SphereSet([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0]], [0.1, 0.2], np.zeros((2, 3)), [3, 1],
+                     1.0, regions=[4, -1])
+    p, v = np.arange(6.0).reshape(2, 3), np.ones((2, 3))
+    for a in (p, v):
+        a.setflags(write=False)
+    moved = base.moved_checked(p, v, 2.0)
+    assert moved.p_WC is p and moved.v_WC is v  # no copy: the caller's checked table rows
+    assert moved.radii is base.radii and moved.obstacle_ids is base.obstacle_ids
+    assert moved.regions is base.regions and moved.stamp == 2.0 and moved.problems() == []
+    # what moved_checked cannot vouch for goes through moved (a copy, checked, recorded)
+    assert base.moved_checked(p, v, math.inf).problems() == [
+        "SphereSet.stamp must be finite, got inf"]
+    with pytest.raises(ValueError, match="do not fit"):
+        base.moved_checked(np.zeros((3, 3)), np.zeros((3, 3)), 0.0)
+    bad_regions = SphereSet(np.zeros((2, 3)), [0.1, 0.1], np.zeros((2, 3)), [0, 0], 0.0,
+                            validate=False, regions=[-2, 0])
+    assert any("regions" in q for q in bad_regions.moved_checked(p, v, 1.0).problems())
+
+
 def test_region_codes_out_of_range_are_problems():
     from drake_safety.bodies.body_regions import BODY_REGIONS
     from drake_safety.core import spheres as spheres_module

@@ -159,6 +159,23 @@ class SphereSet:
             object.__setattr__(out, "obstacle_groups", self.__dict__["obstacle_groups"])
         return out
 
+    def moved_checked(self, p_WC: np.ndarray, v_WC: np.ndarray, stamp: float) -> SphereSet:
+        """``moved`` for motion the caller has already checked: p_WC and v_WC are read-only,
+        C-contiguous float64 (N, 3) arrays of finite values (a precomputed table validated
+        once, as ``HumanBodies`` samples its people), kept as they are, and ``stamp`` is
+        finite. A set whose ids or regions have problems is moved by ``moved`` instead."""
+        n = self.radii.shape[0]
+        if (p_WC.shape != (n, 3) or v_WC.shape != (n, 3) or self._problems
+                or not math.isfinite(stamp)):
+            return self.moved(p_WC, v_WC, stamp)
+        out = object.__new__(SphereSet)
+        out.__dict__.update(p_WC=p_WC, radii=self.radii, v_WC=v_WC,
+                            obstacle_ids=self.obstacle_ids, regions=self.regions,
+                            stamp=float(stamp), _problems=())
+        if "obstacle_groups" in self.__dict__:
+            out.__dict__["obstacle_groups"] = self.__dict__["obstacle_groups"]
+        return out
+
     @staticmethod
     def empty(stamp: float = 0.0) -> SphereSet:
         return SphereSet(np.zeros((0, 3)), np.zeros(0), np.zeros((0, 3)), np.zeros(0, int), stamp)

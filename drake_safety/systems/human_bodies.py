@@ -33,6 +33,7 @@ analysis (``clearance.py``) should use ``true_sphere_centres_at_times`` and
 from __future__ import annotations
 
 import bisect
+import math
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -126,8 +127,12 @@ class HumanBodies(LeafSystem):
         obstacle_regions: per obstacle, the sorted region codes of its spheres.
     """
 
+    #: Ticks per block of the sampled table (``sample_period``).
+    TABLE_BLOCK = 1024
+
     def __init__(self, humans: list[HumanBodyConfig], scene_graph: SceneGraph | None,
-                 people=(), source_name: str = "human_bodies"):
+                 people=(), source_name: str = "human_bodies",
+                 sample_period: float | None = None):
         """Registers the obstacles with ``scene_graph``.
 
         Args:
@@ -138,6 +143,12 @@ class HumanBodies(LeafSystem):
                 port then holds no frames and must not be connected.
             people: ``person.PersonConfig`` list; person k gets obstacle id len(humans) + k.
             source_name: the geometry source's name (unique per SceneGraph).
+            sample_period: the control period [s], or None. When given, ``true_spheres`` at
+                the times k · sample_period (where a 1 kHz perception samples it) are read
+                from a table computed ``TABLE_BLOCK`` ticks at a time by the time-batch API
+                (``true_sphere_centres_at_times``' arithmetic, with velocities), validated
+                once per block: the same values up to rounding (~1e-16 m), at a fraction of
+                a per-call evaluation's cost. Other times are evaluated directly.
 
         Raises:
             ValueError: A body with an unknown shape, impossible dimensions or motion; a person
@@ -145,6 +156,12 @@ class HumanBodies(LeafSystem):
                 name used twice among the people.
         """
         super().__init__()
+        if sample_period is not None and not (math.isfinite(sample_period)
+                                              and sample_period > 0):
+            raise ValueError(f"HumanBodies sample_period must be finite and > 0, got "
+                             f"{sample_period}")
+        self._sample_period = None if sample_period is None else float(sample_period)
+        self._table = None  # (block index, p_WC (B, N, 3), v_WC (B, N, 3), valid)
         self._humans = list(humans)
         people = list(people)
         names = [p.name for p in people]
@@ -349,8 +366,49 @@ class HumanBodies(LeafSystem):
         return out
 
     def true_spheres_at(self, t: float) -> SphereSet:
-        """The ground-truth ``SphereSet`` at time t (stamp t); empty without obstacles."""
-        return self._snapshot_at(t).spheres
+        """The ground-truth ``SphereSet`` at time t (stamp t); empty without obstacles. The
+        ``true_spheres`` port's value at that time (the sampled table on its grid)."""
+        spheres = self._sampled_spheres(t)
+        return spheres if spheres is not None else self._snapshot_at(t).spheres
+
+    def _sampled_spheres(self, t: float) -> SphereSet | None:
+        """``true_spheres`` at t from the sampled table, or None (no table, t off its grid,
+        or a block with a non-finite value: the direct evaluation then reports it)."""
+        period = self._sample_period
+        if period is None:
+            return None
+        k = round(t / period)
+        if k < 0 or abs(t - k * period) > 1e-9:
+            return None
+        block, row = divmod(k, self.TABLE_BLOCK)
+        table = self._table
+        if table is None or table[0] != block:
+            table = self._table = self._table_block(block)
+        _, p_WC, v_WC, valid = table
+        if not valid:
+            return None
+        return self._template.moved_checked(p_WC[row], v_WC[row], t)
+
+    def _table_block(self, block: int):
+        """(block, p_WC, v_WC, valid) of the ticks block · TABLE_BLOCK + 0 .. TABLE_BLOCK - 1
+        (one block is kept: a simulation asks for increasing times)."""
+        size = self.TABLE_BLOCK
+        t = np.arange(block * size, (block + 1) * size) * self._sample_period
+        n = self.num_spheres
+        p_WC, v_WC = np.empty((size, n, 3)), np.empty((size, n, 3))
+        body = self._body_of_sphere
+        if self.motions:
+            p_WB = np.stack([m.position(t) for m in self.motions], axis=1)  # (T, H, 3)
+            v_WB = np.stack([m.velocity(t) for m in self.motions], axis=1)
+            np.add(p_WB[:, body], self._p_BS, out=p_WC[:, :len(body)])
+            v_WC[:, :len(body)] = v_WB[:, body]
+        for k, model in enumerate(self.person_models):
+            rows = self._person_rows[k]
+            model.spheres_into(t, p_WC[:, rows], v_WC[:, rows])
+        for a in (p_WC, v_WC):
+            a.setflags(write=False)
+        valid = bool(np.isfinite(p_WC).all() and np.isfinite(v_WC).all())
+        return block, p_WC, v_WC, valid
 
     def _calc_geometry_pose(self, context, output):
         poses = output.get_mutable_value()
@@ -367,7 +425,9 @@ class HumanBodies(LeafSystem):
                 poses.set_value(frame_id, RigidTransform(RotationMatrix(R), p))
 
     def _calc_true_spheres(self, context, output):
-        output.set_value(self._snapshot_cache.Eval(context).spheres)
+        spheres = self._sampled_spheres(context.get_time())
+        output.set_value(spheres if spheres is not None
+                         else self._snapshot_cache.Eval(context).spheres)
 
     def _calc_positions(self, context, output):
         output.SetFromVector(self._snapshot_cache.Eval(context).positions.reshape(-1))

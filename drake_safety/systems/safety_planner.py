@@ -84,6 +84,26 @@ MAX_PLAN_S = 600.0
 _STOPPED = ("controlled stop: no danger evaluated to act on",)
 
 
+class _ZeroForces(dict):
+    """Read-only zero force vectors by joint count (the forces of a tick that follows a plan)."""
+
+    def __missing__(self, n):
+        zeros = np.zeros(n)
+        zeros.setflags(write=False)
+        self[n] = zeros
+        return zeros
+
+
+_ZERO_FORCES = _ZeroForces()
+
+
+def _max_abs(a) -> float:
+    """max |a_i| of a small finite vector (0 when empty), in scalar Python: a NumPy
+    reduction costs more than the arithmetic at this size."""
+    values = a.tolist()
+    return max(max(values), -min(values)) if values else 0.0
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class PlannerMemory:
     """The planner's abstract state: the mode machine's state, the plan being executed, the
@@ -324,15 +344,17 @@ class SafetyPlanner(LeafSystem):
         n, dt = self._n, self._dt
         t = context.get_time()
         o = self._offsets
-        x = context.get_discrete_state(self._x_index).value().copy()
-        q_c, v_c = x[:n], x[n:2 * n]
+        # The State of an unrestricted update starts as a copy of the current one: the new
+        # planner_state is written in place (no copy out and back in).
+        x = state.get_mutable_discrete_state(self._x_index).get_mutable_value()
+        q_c, v_c = x[:n].copy(), x[n:2 * n].copy()
         memory: PlannerMemory = context.get_abstract_state(self._memory_index).get_value()
         modes, plan, request = memory.modes, memory.plan, memory.request
         x_m = self.measured_state_input.Eval(context)
         obstacles = self.obstacles_input.Eval(context)
         evaluate = self._evaluation.evaluate
         # a finite sum means every entry is finite (NaN and inf propagate); else check each
-        finite_m = math.isfinite(x_m.sum()) or bool(np.isfinite(x_m).all())
+        finite_m = math.isfinite(sum(x_m.tolist())) or bool(np.isfinite(x_m).all())
 
         # a non-finite measured state gives a report with problems (a fault), never "safe"
         measured = evaluate(x_m[:n], x_m[n:], obstacles, t, summary=x[o[5]:o[6]])
@@ -345,7 +367,7 @@ class SafetyPlanner(LeafSystem):
             commanded, M = evaluate(q_c, v_c, obstacles, t, with_mass_matrix=True)
         reasons, fault_kind = self._fault_reasons(t, obstacles, (measured, planned, commanded))
         di_m = measured.max_di
-        force = np.zeros(n)
+        force = _ZERO_FORCES[n]
 
         if not self._enabled:  # --no-safety: the plan drives the arm, danger only logged
             q_c, v_c = self._clamp(plan.state(t))
@@ -356,9 +378,9 @@ class SafetyPlanner(LeafSystem):
                 answer = self.answer_input.Eval(context)
                 if answer.request_id == modes.pending.request_id:
                     answer, adopted = self._checked(answer, t, q_c)
-            speed_c = float(np.abs(v_c).max()) if n else 0.0
-            at_rest = (finite_m and speed_c < self._rest_speed
-                       and float(np.abs(x_m[n:]).max()) < self._rest_speed)
+            # v_c is finite (clamped; the defensive check below); x_m's speed only if finite
+            at_rest = (finite_m and _max_abs(v_c) < self._rest_speed
+                       and _max_abs(x_m[n:]) < self._rest_speed)
             tick = Tick(t, reasons,
                         trigger_di=max(planned.max_di if planned else 0.0, di_m),
                         acting_di=max(commanded.max_di if commanded else 0.0, di_m),
@@ -390,21 +412,19 @@ class SafetyPlanner(LeafSystem):
             modes = new_modes
 
         c = modes.counters
-        status = x[o[3]:o[4]]
-        status[:] = (c.replan_requests, c.evasive_onsets, c.faults, modes.goal_unreachable,
-                     acted.max_di if acted is not None else 0.0, modes.fault_active,
-                     c.replans_executed, c.replans_rejected, c.replans_timed_out,
-                     modes.pending is not None, plan.plan_id, plan.complete(t),
-                     fault_kind, obstacles.stamp)
+        x[o[3]:o[4]] = (c.replan_requests, c.evasive_onsets, c.faults, modes.goal_unreachable,
+                        acted.max_di if acted is not None else 0.0, modes.fault_active,
+                        c.replans_executed, c.replans_rejected, c.replans_timed_out,
+                        modes.pending is not None, plan.plan_id, plan.complete(t),
+                        fault_kind, obstacles.stamp)
         x[:n], x[n:2 * n], x[o[1]:o[2]] = q_c, v_c, force
         x[o[2]] = modes.mode
         x[o[4]:o[5]] = plan.state(t)
-        if not math.isfinite(x.sum()) and not np.isfinite(x).all():  # defensive: never NaN
+        if not math.isfinite(sum(x.tolist())) and not np.isfinite(x).all():  # never NaN
             previous = context.get_discrete_state(self._x_index).value()
             bad = ~np.isfinite(x)
-            x = np.where(bad, np.nan_to_num(previous), x)
+            x[:] = np.where(bad, np.nan_to_num(previous), x)
             x[n:3 * n][bad[n:3 * n]] = 0.0  # hold still where a speed or force is not finite
-        state.get_mutable_discrete_state(self._x_index).SetFromVector(x)
         if acted is None:  # a controlled stop: no danger was evaluated to act on
             acted = DangerReport.empty(n, t, self._evaluation.link_names, _STOPPED)
         state.get_mutable_abstract_state(self._memory_index).set_value(PlannerMemory(
