@@ -27,6 +27,13 @@ Sections (keys of the JSON ``run_benchmarks`` returns; ``format_table`` prints t
 * ``micro``: the pure-math micro-benchmarks (vectorised against loops).
 * ``replanning``: every replan request of a run of ``REPLAN_SCENARIOS``, planned again by each
   planner (planning/planners.py) with several seeds: planning time and success.
+* ``floor``: what the 1 kHz path costs before the safety system computes anything: a Python
+  LeafSystem that only reads a 12-vector input and writes an 80-vector state each tick
+  (periodic discrete update; unrestricted update with an abstract state, as the planner and
+  the perception have), per tick of the simulator's wall time; and one crs_two_people
+  evaluation (measured state, 76 obstacle spheres) in a tight loop, whole and its Drake calls
+  (SetPositions + CalcMassMatrix) alone, to set against ``safety_tick``'s in-simulator
+  ``evaluate_mean_us``.
 * ``camera``: the depth-camera pipeline's cost per frame (``CAMERA_SCENARIOS`` headless: the
   wall time of each ``CameraPerception`` update, i.e. render, stereo noise, depth pipeline and
   tracker, from the frame log), the spheres it delivers and the run's real-time factor.
@@ -99,6 +106,7 @@ class _Settings:
         self.replan_scenarios = REPLAN_SCENARIOS[:1] if quick else REPLAN_SCENARIOS
         self.replan_seeds = 1 if quick else 5
         self.camera_duration = 1.0 if quick else 4.0
+        self.floor_duration = 0.5 if quick else 3.0
 
 
 # ------------------------------------------------------------------------------ helpers
@@ -979,6 +987,79 @@ def _bench_replanning(settings: _Settings) -> dict:
     return out
 
 
+def _empty_python_system_tick_us(kind: str, duration: float) -> float:
+    """Wall time per 1 ms tick [us] of a diagram with one Python LeafSystem whose periodic
+    update (``kind``: "discrete" or "unrestricted", the latter with an abstract state) reads
+    a 12-vector input and writes its 80-vector state, and nothing else."""
+    from pydrake.common.value import AbstractValue
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder, LeafSystem
+    from pydrake.systems.primitives import ConstantVectorSource
+
+    class Held:
+        def __deepcopy__(self, memo):
+            return self  # as the package's abstract states
+
+    class EmptyUpdate(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self.u = self.DeclareVectorInputPort("u", 12)
+            self.x = self.DeclareDiscreteState(80)
+            if kind == "discrete":
+                self.DeclarePeriodicDiscreteUpdateEvent(1e-3, 0.0, self.discrete)
+            else:
+                self.held = self.DeclareAbstractState(AbstractValue.Make(Held()))
+                self.DeclarePeriodicUnrestrictedUpdateEvent(1e-3, 0.0, self.unrestricted)
+
+        def discrete(self, context, discrete_state):
+            u = self.u.Eval(context)
+            discrete_state.get_mutable_vector().get_mutable_value()[0] = u[0]
+
+        def unrestricted(self, context, state):
+            u = self.u.Eval(context)
+            state.get_mutable_discrete_state(self.x).get_mutable_value()[0] = u[0]
+            state.get_mutable_abstract_state(self.held).set_value(Held())
+
+    builder = DiagramBuilder()
+    system = builder.AddSystem(EmptyUpdate())
+    source = builder.AddSystem(ConstantVectorSource(np.ones(12)))
+    builder.Connect(source.get_output_port(), system.u)
+    simulator = Simulator(builder.Build())
+    simulator.Initialize()
+    t0 = time.perf_counter()
+    simulator.AdvanceTo(duration)
+    return (time.perf_counter() - t0) / (duration / 1e-3) * 1e6
+
+
+def _bench_floor(settings: _Settings) -> dict:
+    from drake_safety.diagram import MakeSafetyDiagram
+    from drake_safety.scenario import LoadScenario
+
+    out = {f"empty_{kind}_update_tick_us": _empty_python_system_tick_us(
+        kind, settings.floor_duration) for kind in ("discrete", "unrestricted")}
+    scenario = LoadScenario(PRIMARY)
+    station = MakeSafetyDiagram(scenario)
+    context = station.CreateDefaultContext()
+    context.SetTime(2.0)  # both people near the arm
+    obstacles = station.GetOutputPort("true_spheres").Eval(context)
+    evaluation = station.GetSubsystemByName("safety_planner").evaluation
+    q = np.array(scenario.robot.initial_q, float)
+    v = np.full(q.shape, 0.3)
+    plant, plant_context = evaluation.plant, evaluation._context  # noqa: SLF001
+
+    def drake_calls():
+        plant.SetPositions(plant_context, q)
+        plant.CalcMassMatrix(plant_context)
+
+    samples = 200 if settings.quick else 2000
+    out["evaluation"] = {
+        "scenario": PRIMARY, "obstacle_spheres": len(obstacles),
+        "tight_loop_us": _median_time(lambda: evaluation.evaluate(q, v, obstacles, 2.0),
+                                      samples) * 1e6,
+        "drake_calls_tight_loop_us": _median_time(drake_calls, samples) * 1e6}
+    return out
+
+
 def _bench_camera(settings: _Settings) -> dict:
     """Per-frame cost of the camera perception in each CAMERA_SCENARIOS run (frame log)."""
     from drake_safety.run import SimulateScenario
@@ -1030,6 +1111,7 @@ def run_benchmarks(quick: bool = False) -> dict:
     results["startup"] = _bench_startup(settings)
     results["micro"] = _bench_micro(settings)
     results["replanning"] = _bench_replanning(settings)
+    results["floor"] = _bench_floor(settings)
     results["camera"] = _bench_camera(settings)
     results["elapsed_s"] = time.perf_counter() - t0
     return _jsonable(results)
@@ -1118,6 +1200,15 @@ def format_table(results: dict) -> list[str]:
             add(("", "", f"  {planner}: OK on solvable / median / max; plan length",
                  f"{rate} / {p['median_s']:.3f} s / {p['max_s']:.3f} s; {plan}"
                  if p["calls"] else "-"))
+    fl = results.get("floor")
+    if fl:
+        add(("floor", "an empty Python system at 1 kHz", "per tick: discrete / unrestricted "
+             "update", f"{_us(fl['empty_discrete_update_tick_us'])} / "
+             f"{_us(fl['empty_unrestricted_update_tick_us'])}"))
+        ev = fl["evaluation"]
+        add(("", f"one {ev['scenario']} evaluation", "tight loop: whole / Drake's "
+             "SetPositions + M", f"{_us(ev['tight_loop_us'])} / "
+             f"{_us(ev['drake_calls_tight_loop_us'])}"))
     for name, e in results.get("camera", {"by_scenario": {}})["by_scenario"].items():
         add(("camera", f"{name} ({e['frames']} frames)", "per frame median / p99",
              f"{e['median_ms']:.1f} ms / {e['p99_ms']:.1f} ms"))

@@ -296,8 +296,9 @@ class DangerEvaluation:
                 and getattr(v, "shape", None) == self._v_shape):
             q_c, v_c = np.ascontiguousarray(q, float), np.ascontiguousarray(v, float)
             # Drake's SetPositions refuses NaN: a non-finite (or overflowing) sum takes the
-            # step-by-step path, which names the problem
-            if math.isfinite(q_c.sum() + v_c.sum()):
+            # step-by-step path, which names the problem (summed as Python floats: a NumPy
+            # reduction costs more than the arithmetic for n entries)
+            if math.isfinite(sum(q_c.tolist()) + sum(v_c.tolist())):
                 fused = self._fused(q_c, v_c, obstacles, time, summary)
                 if fused is not None:
                     return fused
@@ -343,14 +344,17 @@ class DangerEvaluation:
             return self._summarised(report, M, summary)
         m = ints.shape[1]
         xyz = floats[m:].reshape(4, m, 3)
+        di = terms[:, 4]
         # DangerReport's fields without its frozen __init__ (17 object.__setattr__ calls)
         report = object.__new__(DangerReport)
         report.__dict__.update(
             time=float(time), link=ints[0], obstacle=ints[1], p_robot=xyz[1],
             p_obstacle=xyz[2], u=xyz[0], distance=floats[:m], approach_velocity=terms[:, 0],
             effective_mass=m_u, f_d=terms[:, 1], f_v=terms[:, 2], f_i=terms[:, 3],
-            di=terms[:, 4], distance_gradient=terms[:, 5:], link_names=self.link_names,
-            problems=(), region=region)
+            di=di, distance_gradient=terms[:, 5:], link_names=self.link_names,
+            problems=(), region=region,
+            # the cached max_di, known here (every DI is finite: status OK)
+            max_di=max(di.tolist()) if m else 0.0)
         return report, M
 
     def _step_by_step(self, q, v, obstacles, time, with_mass_matrix):

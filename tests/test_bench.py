@@ -16,6 +16,8 @@ REQUIRED = {
                 "us_per_sphere", "us_per_joint", "ratio_640_over_40", "ratio_24_over_6_joints"),
     "distances": ("speedup_vs_scenegraph", "over_estimates", "max_under_estimate_m"),
     "startup": ("cold_s", "warm_s"),
+    "floor": ("empty_discrete_update_tick_us", "empty_unrestricted_update_tick_us",
+              "evaluation"),
 }
 
 POSITIVE = {
@@ -58,6 +60,12 @@ def test_bench_quick_prints_a_table_and_writes_json(tmp_path, capsys):
     assert s["obstacle_spheres"] == [10, 40, 160, 640] and s["joints"] == [3, 6, 12, 24]
     assert all(_positive(x) for x in s["tick_us_by_spheres"] + s["tick_us_by_joints"])
     assert results["distances"]["over_estimates"] == 0
+    floor = results["floor"]
+    assert _positive(floor["empty_discrete_update_tick_us"])
+    assert _positive(floor["empty_unrestricted_update_tick_us"])
+    assert floor["evaluation"]["obstacle_spheres"] == 76
+    assert 0 < floor["evaluation"]["drake_calls_tight_loop_us"]
+    assert 0 < floor["evaluation"]["tight_loop_us"]
     camera = results["camera"]["by_scenario"]
     assert set(camera) == {"crs_fig7_camera", "crs_two_people_camera"}
     for name, e in camera.items():
@@ -67,7 +75,7 @@ def test_bench_quick_prints_a_table_and_writes_json(tmp_path, capsys):
     lines = printed.strip().splitlines()
     assert lines[0].startswith("drake-safety bench --quick")
     for word in ("safety_tick", "closed_loop", "scaling", "distances", "startup", "micro",
-                 "camera", "crs_two_people", "planar_clear", "crs_fig7_camera"):
+                 "floor", "camera", "crs_two_people", "planar_clear", "crs_fig7_camera"):
         assert word in printed, word
     assert f"wrote {out}" in printed
 

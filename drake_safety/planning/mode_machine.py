@@ -39,6 +39,7 @@ from __future__ import annotations
 import dataclasses
 import enum
 import math
+import typing
 
 from drake_safety.planning.problem import PlanAnswer, PlanStatus
 
@@ -138,9 +139,9 @@ class ModeState:
         return self  # immutable: Drake copies abstract state on every update
 
 
-@dataclasses.dataclass(frozen=True)
-class Tick:
-    """What the safety planner observed this tick.
+class Tick(typing.NamedTuple):
+    """What the safety planner observed this tick (immutable; a NamedTuple, as the planner
+    makes one every tick).
 
     Attributes:
         time: context time [s].

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import typing
 
 import numpy as np
 from pydrake.common.value import AbstractValue
@@ -104,11 +105,10 @@ def _max_abs(a) -> float:
     return max(max(values), -min(values)) if values else 0.0
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class PlannerMemory:
+class PlannerMemory(typing.NamedTuple):
     """The planner's abstract state: the mode machine's state, the plan being executed, the
     last replan request, and this tick's reports (at the state acted on, at the measured
-    state)."""
+    state). Immutable (a NamedTuple: made every tick, it costs a tuple)."""
 
     modes: ModeState
     plan: ActivePlan
@@ -162,6 +162,7 @@ class SafetyPlanner(LeafSystem):
             raise ValueError("SafetyPlanner rest_speed and stale_timeout must be > 0")
         if initial_plan.table.shape[1] != 2 * n:
             raise ValueError(f"SafetyPlanner initial plan must have {2 * n} columns")
+        self._v_lower = -self._v_limit
         self._rest_speed = float(rest_speed)
         self._stale_timeout = float(stale_timeout)
         self._enabled = bool(enabled)
@@ -250,9 +251,11 @@ class SafetyPlanner(LeafSystem):
     # ----------------------------------------------------------------------------- helpers
 
     def _clamp(self, x):
+        """(q, qdot) of x clamped to the joint and velocity limits (NaN stays NaN; np.clip's
+        result, without its per-call overhead)."""
         n = self._n
-        return (np.clip(x[:n], self._q_lower, self._q_upper),
-                np.clip(x[n:2 * n], -self._v_limit, self._v_limit))
+        return (np.minimum(np.maximum(x[:n], self._q_lower), self._q_upper),
+                np.minimum(np.maximum(x[n:2 * n], self._v_lower), self._v_limit))
 
     def _initialize(self, context, state):
         """The commanded state starts at the measured one (the plan's first state if that is
@@ -320,9 +323,9 @@ class SafetyPlanner(LeafSystem):
         q, v, force = np.empty(n), np.empty(n), np.empty(n)
         kernels.evasive_step(
             np.ascontiguousarray(report.di), np.ascontiguousarray(report.distance_gradient),
-            np.ascontiguousarray(v_c), np.ascontiguousarray(q_c), np.ascontiguousarray(
-                np.diag(M)), f.km, f.damping, f.extra_damping, f.activation, f.min_gradient,
-            f.max_acceleration, self._dt, self._q_lower, self._q_upper, self._v_limit, q, v,
+            np.ascontiguousarray(v_c), np.ascontiguousarray(q_c), M.diagonal().copy(), f.km,
+            f.damping, f.extra_damping, f.activation, f.min_gradient, f.max_acceleration,
+            self._dt, self._q_lower, self._q_upper, self._v_limit, q, v,
             force)
         return q, v, force
 
