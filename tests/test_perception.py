@@ -299,6 +299,35 @@ def test_velocities_equal_the_plain_differencing_on_a_person_stream():
     assert len(sample) == 76 and np.abs(sample.v_WC).max() > 0.1
 
 
+def test_a_noise_free_sample_keeps_the_truths_checked_arrays():
+    """Without noise or inflation a sample is the truth's own (checked, read-only) centres and
+    radii with the tracker's velocities (no copy, no second check), and the velocities are
+    still bit for bit the plain differencing; with inflation the sample has its own radii."""
+    from drake_safety.scenario import LoadScenario
+
+    s = LoadScenario("crs_two_people")
+    source = HumanBodies(s.humans, None, people=s.people, sample_period=1e-3)
+    plain = SpherePerception(PerceptionConfig(velocity_filter_s=0.0))
+    inflated = SpherePerception(PerceptionConfig(velocity_filter_s=0.0,
+                                                 radius_inflation_m=0.01))
+    state = state_inflated = previous = None
+    for k in range(1500, 1600):  # the people walking
+        t = k * 1e-3
+        truth = source.true_spheres_at(t)
+        sample, state = plain.measure(truth, t, k, state)
+        assert sample.p_WC is truth.p_WC and sample.radii is truth.radii
+        assert sample.problems() == [] and not sample.v_WC.flags.writeable
+        if previous is not None:
+            np.testing.assert_array_equal(sample.v_WC, (sample.p_WC - previous.p_WC)
+                                          / (t - previous.stamp))
+        big, state_inflated = inflated.measure(truth, t, k, state_inflated)
+        np.testing.assert_array_equal(big.radii, truth.radii + 0.01)
+        np.testing.assert_array_equal(big.v_WC, sample.v_WC)
+        assert big.problems() == []
+        previous = sample
+    assert np.abs(sample.v_WC).max() > 0.1
+
+
 def test_dropout_makes_the_stamp_age():
     config = PerceptionConfig(rate_hz=1000.0, dropouts=[[0.02, 0.05]])
     script = _constant_velocity([[0, 0, 0]], [[2.0, 0, 0]])

@@ -92,6 +92,15 @@ NO_SAMPLE_STAMP = -1e9
 
 
 
+def _newest_delivered(deliver_at: tuple[float, ...], now: float) -> int:
+    """Index of the newest delivery time <= ``now`` (within TIME_TOLERANCE_S), or -1."""
+    cutoff = now + TIME_TOLERANCE_S
+    for i in range(len(deliver_at) - 1, -1, -1):  # newest first: few samples are kept
+        if deliver_at[i] <= cutoff:
+            return i
+    return -1
+
+
 def _read_only(a: np.ndarray) -> np.ndarray:
     a.setflags(write=False)
     return a
@@ -246,7 +255,9 @@ class SpherePerception(LeafSystem):
                                                              size=p_WC.shape))
         radii = (_read_only(truth.radii + cfg.radius_inflation_m) if cfg.radius_inflation_m
                  else truth.radii)
-        if not _kernels().spheres_valid(p_WC, radii, p_WC):  # finite, radii >= 0
+        # finite, radii >= 0 (known for the truth's own arrays when it has no problems)
+        unchanged = p_WC is truth.p_WC and radii is truth.radii and not truth._problems  # noqa: SLF001
+        if not (unchanged or _kernels().spheres_valid(p_WC, radii, p_WC)):
             # validate=False: a corrupt measurement is passed on, not raised inside a Drake
             # event; the safety planner sees it through SphereSet.problems() and stops.
             return truth.moved(p_WC, np.full(p_WC.shape, np.nan), t, radii=radii), tracker
@@ -267,6 +278,12 @@ class SpherePerception(LeafSystem):
             v_WC = np.empty_like(p_WC)
             for m, track in zip(members, tracks, strict=True):
                 v_WC[m] = track.v_WC
+        if unchanged and v_WC.flags.c_contiguous and _kernels().spheres_valid(p_WC, radii,
+                                                                             v_WC):
+            # the truth's checked arrays and finite velocities: no copies, no checks again
+            if v_WC.flags.writeable:
+                v_WC.setflags(write=False)
+            return truth.moved_checked(p_WC, v_WC, t), result.state
         return truth.moved(p_WC, v_WC, t, radii=radii), result.state
 
     def _groups(self, truth: SphereSet):
@@ -292,12 +309,7 @@ class SpherePerception(LeafSystem):
 
     def _delivered_index(self, state: PerceptionState, now: float) -> int:
         """Index of the newest sample delivered by ``now``, or -1."""
-        cutoff = now + TIME_TOLERANCE_S
-        deliver_at = state.deliver_at
-        for i in range(len(deliver_at) - 1, -1, -1):  # newest first: few samples are kept
-            if deliver_at[i] <= cutoff:
-                return i
-        return -1
+        return _newest_delivered(state.deliver_at, now)
 
     def _sample(self, context, state):
         t = context.get_time()
@@ -324,12 +336,12 @@ class SpherePerception(LeafSystem):
             sample = truth.moved(nan, nan, t, radii=radii)
         else:
             sample, tracker = self.measure(truth, t, tick, tracker)
-        new = PerceptionState(old.samples + (sample,),
-                              old.deliver_at + (t + self.delivery_delay(t),), tick, tracker)
+        samples = old.samples + (sample,)
+        deliver_at = old.deliver_at + (t + self.delivery_delay(t),)
         # Outputs at times >= t never need samples older than the one delivered at t.
-        keep_from = max(self._delivered_index(new, t), 0)
+        keep_from = max(_newest_delivered(deliver_at, t), 0)
         state.get_mutable_abstract_state(self._state_index).set_value(
-            PerceptionState(new.samples[keep_from:], new.deliver_at[keep_from:], tick, tracker))
+            PerceptionState(samples[keep_from:], deliver_at[keep_from:], tick, tracker))
         return EventStatus.Succeeded()
 
     def _calc_perceived(self, context, output):
