@@ -30,7 +30,8 @@ Sections (keys of the JSON ``run_benchmarks`` returns; ``format_table`` prints t
 * ``floor``: what the 1 kHz path costs before the safety system computes anything: a Python
   LeafSystem that only reads a 12-vector input and writes an 80-vector state each tick
   (periodic discrete update; unrestricted update with an abstract state, as the planner and
-  the perception have), per tick of the simulator's wall time; and one crs_two_people
+  the perception have), and the package's three 1 kHz Python systems wired as in the
+  diagram with empty callbacks, per tick of the simulator's wall time; and one crs_two_people
   evaluation (measured state, 76 obstacle spheres) in a tight loop, whole and its Drake calls
   (SetPositions + CalcMassMatrix) alone, to set against ``safety_tick``'s in-simulator
   ``evaluate_mean_us``.
@@ -987,10 +988,17 @@ def _bench_replanning(settings: _Settings) -> dict:
     return out
 
 
-def _empty_python_system_tick_us(kind: str, duration: float) -> float:
-    """Wall time per 1 ms tick [us] of a diagram with one Python LeafSystem whose periodic
-    update (``kind``: "discrete" or "unrestricted", the latter with an abstract state) reads
-    a 12-vector input and writes its 80-vector state, and nothing else."""
+def _empty_python_systems_tick_us(kind: str, duration: float) -> float:
+    """Wall time per 1 ms tick [us] of a diagram of Python LeafSystems that compute nothing:
+
+    * "discrete": one system whose periodic discrete update reads a 12-vector input and
+      writes one entry of its 80-vector state;
+    * "unrestricted": the same as an unrestricted update, with an abstract state it sets;
+    * "topology": the package's 1 kHz Python topology, empty: a source with an abstract output
+      at the context time (HumanBodies) -> a sampler with an unrestricted update, an abstract
+      state and an abstract output (SpherePerception) -> a consumer with an unrestricted
+      update reading it and a 12-vector, writing a discrete and an abstract state
+      (SafetyPlanner)."""
     from pydrake.common.value import AbstractValue
     from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder, LeafSystem
@@ -1000,15 +1008,44 @@ def _empty_python_system_tick_us(kind: str, duration: float) -> float:
         def __deepcopy__(self, memo):
             return self  # as the package's abstract states
 
-    class EmptyUpdate(LeafSystem):
+    held = Held()
+
+    def abstract_output(system, calc, *tickets):
+        return system.DeclareAbstractOutputPort(
+            "out", lambda: AbstractValue.Make(held), calc,
+            prerequisites_of_calc={system.time_ticket(), *tickets})
+
+    class Source(LeafSystem):
         def __init__(self):
             super().__init__()
+            self.out = abstract_output(self, lambda context, output: output.set_value(held))
+
+    class Sampler(LeafSystem):
+        def __init__(self):
+            super().__init__()
+            self.inp = self.DeclareAbstractInputPort("in", AbstractValue.Make(held))
+            self.s = self.DeclareAbstractState(AbstractValue.Make(held))
+            self.DeclarePeriodicUnrestrictedUpdateEvent(1e-3, 0.0, self.update)
+            self.out = abstract_output(self, self.calc, self.abstract_state_ticket(self.s))
+
+        def update(self, context, state):
+            self.inp.Eval(context)
+            state.get_mutable_abstract_state(self.s).set_value(Held())
+
+        def calc(self, context, output):
+            output.set_value(context.get_abstract_state(self.s).get_value())
+
+    class Consumer(LeafSystem):
+        def __init__(self, update_kind, abstract_input):
+            super().__init__()
+            self.inp = (self.DeclareAbstractInputPort("in", AbstractValue.Make(held))
+                        if abstract_input else None)
             self.u = self.DeclareVectorInputPort("u", 12)
             self.x = self.DeclareDiscreteState(80)
-            if kind == "discrete":
+            if update_kind == "discrete":
                 self.DeclarePeriodicDiscreteUpdateEvent(1e-3, 0.0, self.discrete)
             else:
-                self.held = self.DeclareAbstractState(AbstractValue.Make(Held()))
+                self.s = self.DeclareAbstractState(AbstractValue.Make(held))
                 self.DeclarePeriodicUnrestrictedUpdateEvent(1e-3, 0.0, self.unrestricted)
 
         def discrete(self, context, discrete_state):
@@ -1016,14 +1053,22 @@ def _empty_python_system_tick_us(kind: str, duration: float) -> float:
             discrete_state.get_mutable_vector().get_mutable_value()[0] = u[0]
 
         def unrestricted(self, context, state):
+            if self.inp is not None:
+                self.inp.Eval(context)
             u = self.u.Eval(context)
             state.get_mutable_discrete_state(self.x).get_mutable_value()[0] = u[0]
-            state.get_mutable_abstract_state(self.held).set_value(Held())
+            state.get_mutable_abstract_state(self.s).set_value(Held())
 
     builder = DiagramBuilder()
-    system = builder.AddSystem(EmptyUpdate())
-    source = builder.AddSystem(ConstantVectorSource(np.ones(12)))
-    builder.Connect(source.get_output_port(), system.u)
+    topology = kind == "topology"
+    consumer = builder.AddSystem(Consumer("discrete" if kind == "discrete" else "unrestricted",
+                                          topology))
+    constant = builder.AddSystem(ConstantVectorSource(np.ones(12)))
+    builder.Connect(constant.get_output_port(), consumer.u)
+    if topology:
+        source, sampler = builder.AddSystem(Source()), builder.AddSystem(Sampler())
+        builder.Connect(source.out, sampler.inp)
+        builder.Connect(sampler.out, consumer.inp)
     simulator = Simulator(builder.Build())
     simulator.Initialize()
     t0 = time.perf_counter()
@@ -1035,8 +1080,10 @@ def _bench_floor(settings: _Settings) -> dict:
     from drake_safety.diagram import MakeSafetyDiagram
     from drake_safety.scenario import LoadScenario
 
-    out = {f"empty_{kind}_update_tick_us": _empty_python_system_tick_us(
+    out = {f"empty_{kind}_update_tick_us": _empty_python_systems_tick_us(
         kind, settings.floor_duration) for kind in ("discrete", "unrestricted")}
+    out["empty_topology_tick_us"] = _empty_python_systems_tick_us(
+        "topology", settings.floor_duration)
     scenario = LoadScenario(PRIMARY)
     station = MakeSafetyDiagram(scenario)
     context = station.CreateDefaultContext()
@@ -1205,6 +1252,8 @@ def format_table(results: dict) -> list[str]:
         add(("floor", "an empty Python system at 1 kHz", "per tick: discrete / unrestricted "
              "update", f"{_us(fl['empty_discrete_update_tick_us'])} / "
              f"{_us(fl['empty_unrestricted_update_tick_us'])}"))
+        add(("", "the 3 Python systems' topology, empty", "per tick",
+             _us(fl["empty_topology_tick_us"])))
         ev = fl["evaluation"]
         add(("", f"one {ev['scenario']} evaluation", "tight loop: whole / Drake's "
              "SetPositions + M", f"{_us(ev['tight_loop_us'])} / "

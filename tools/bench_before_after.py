@@ -5,9 +5,10 @@ compares them back to back.
     python tools/bench_before_after.py /tmp/before   # that commit's code (its drake_safety)
     python tools/bench_before_after.py               # this checkout's
 
-Each prints one JSON line: per scenario the safety tick's median / p99 [us]
-(``bench._bench_safety_tick``) and the closed loop's ratio to the bare Drake loop and its
-real-time factor (``bench._bench_closed_loop``, 3 s, 3 bare repeats). Run both in one window:
+Each prints one JSON line: per scenario the safety tick's median / p99 [us] and the medians of
+the other 1 kHz Python systems (``bench._bench_safety_tick``) and the closed loop's ratio to
+the bare Drake loop and its real-time factor (``bench._bench_closed_loop``, 3 s, 3 bare
+repeats). Run both in one window (``tools/bench_alternating.sh`` alternates them):
 absolute times on a shared machine move between windows, the ratios are the result.
 """
 
@@ -28,6 +29,7 @@ for name, duration in DURATIONS.items():
     tick = bench._bench_safety_tick(name, duration)
     loop = bench._bench_closed_loop(name, 3.0, 3)
     out[name] = {"median_us": tick["median_us"], "p99_us": tick["p99_us"],
+                 "other_python_systems_median_us": tick.get("other_python_systems_median_us"),
                  "wall_ratio_to_bare_loop": loop["wall_ratio_to_bare_loop"],
                  "real_time_factor": loop["real_time_factor"]}
 print(json.dumps({"package": bench.__file__, **out}))

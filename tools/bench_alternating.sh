@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# The before/after comparison of docs/performance.md, alternating to spread the shared
+# machine's slow and fast phases over both: N rounds of tools/bench_before_after.py on the
+# checkout at BEFORE (a git worktree) then on this one; one JSON line per run, then the
+# median of each figure per side.
+#
+#   git worktree add /tmp/before <commit>
+#   bash tools/bench_alternating.sh /tmp/before 4
+set -euo pipefail
+before=${1:?usage: bench_alternating.sh BEFORE_CHECKOUT [ROUNDS]}
+rounds=${2:-4}
+here=$(cd "$(dirname "$0")" && pwd)
+python=${PYTHON:-python}
+out=$(mktemp)
+for _ in $(seq "$rounds"); do
+  "$python" "$here/bench_before_after.py" "$before" | tail -1 >> "$out"
+  "$python" "$here/bench_before_after.py" | tail -1 >> "$out"
+done
+cat "$out"
+"$python" - "$out" "$before" <<'PY'
+import json, statistics, sys
+runs = [json.loads(line) for line in open(sys.argv[1])]
+before = sys.argv[2].rstrip("/")
+for side in ("before", "after"):
+    rows = [r for r in runs if (r["package"].startswith(before)) == (side == "before")]
+    for name in ("crs_two_people", "planar_clear"):
+        med = lambda key: statistics.median(r[name][key] for r in rows)  # noqa: E731
+        others = {k: statistics.median(r[name]["other_python_systems_median_us"][k]
+                                       for r in rows)
+                  for k in (rows[0][name].get("other_python_systems_median_us") or {})}
+        print(f"{side:6s} {name:15s} tick median {med('median_us'):4.0f} us, p99 "
+              f"{med('p99_us'):4.0f} us; closed loop {med('wall_ratio_to_bare_loop'):4.1f}x, "
+              f"RTF {med('real_time_factor'):.2f}; others "
+              + ", ".join(f"{k} {v:.0f} us" for k, v in others.items()))
+PY
+rm -f "$out"
