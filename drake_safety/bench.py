@@ -407,6 +407,8 @@ def _bench_safety_tick(name: str, duration: float) -> dict:
     others = sorted(set(timer.time) - set(SAFETY_SYSTEMS))
     out["other_python_systems_median_us"] = {
         s: float(np.median([timer.time[s].get(k, 0.0) for k in ticks]) * 1e6) for s in others}
+    out["other_python_systems_mean_us"] = {
+        s: float(np.mean([timer.time[s].get(k, 0.0) for k in ticks]) * 1e6) for s in others}
     out["timed_run_real_time_factor"] = duration / wall
     return out
 
@@ -1192,7 +1194,11 @@ def format_table(results: dict) -> list[str]:
                  ", ".join(f"{k} {_us(v)}" for k, v in by.items())))
         other = e.get("other_python_systems_median_us", {})
         if other:
-            add(("", "", "  other Python systems (not in the tick)",
+            add(("", "", "  other Python systems (not in the tick), median",
+                 ", ".join(f"{k} {_us(v)}" for k, v in other.items())))
+        other = e.get("other_python_systems_mean_us", {})
+        if other:
+            add(("", "", "  other Python systems (not in the tick), mean",
                  ", ".join(f"{k} {_us(v)}" for k, v in other.items())))
     for e in results["closed_loop"]["by_scenario"]:
         add(("closed_loop", f"{e['scenario']} ({e['simulated_s']:g} s)",

@@ -594,8 +594,8 @@ def test_sampled_table_matches_the_direct_evaluation_on_its_grid():
                           sample_period=period)
     direct = HumanBodies(HUMANS + [STILL], None, people=PEOPLE + [BUSY_PERSON])
     block = HumanBodies.TABLE_BLOCK
-    # both sides of a block boundary, keyframes, and the grid's own float times
-    ticks = [0, 1, 450, block - 1, block, block + 1, 2 * block + 7]
+    # both sides of a block boundary, and the grid's own float times
+    ticks = [0, 1, block // 2, block - 1, block, block + 1, 2 * block + 7, 5 * block + 3]
     for k in ticks:
         t = k * period
         got = sampled.true_spheres_at(t)
@@ -609,10 +609,11 @@ def test_sampled_table_matches_the_direct_evaluation_on_its_grid():
         assert not got.p_WC.flags.writeable and not got.v_WC.flags.writeable
     # the port reads the same table as true_spheres_at
     context = sampled.CreateDefaultContext()
-    context.SetTime(450 * period)
+    t = (block // 2) * period
+    context.SetTime(t)
     port = sampled.true_spheres_output.Eval(context)
-    np.testing.assert_array_equal(port.p_WC, sampled.true_spheres_at(450 * period).p_WC)
-    assert sampled._table[0] == 0  # noqa: SLF001 - the block of tick 450 is the one kept
+    np.testing.assert_array_equal(port.p_WC, sampled.true_spheres_at(t).p_WC)
+    assert sampled._table[0] == 0  # noqa: SLF001 - the block of that tick is the one kept
 
 
 def test_sampled_table_is_used_on_the_grid_only():

@@ -25,12 +25,16 @@ for side in ("before", "after"):
     rows = [r for r in runs if (r["package"].startswith(before)) == (side == "before")]
     for name in ("crs_two_people", "planar_clear"):
         med = lambda key: statistics.median(r[name][key] for r in rows)  # noqa: E731
-        others = {k: statistics.median(r[name]["other_python_systems_median_us"][k]
-                                       for r in rows)
-                  for k in (rows[0][name].get("other_python_systems_median_us") or {})}
+        def others_of(key):
+            return {k: statistics.median(r[name][key][k] for r in rows)
+                    for k in (rows[0][name].get(key) or {})}
+        others = others_of("other_python_systems_median_us")
+        means = others_of("other_python_systems_mean_us")
         print(f"{side:6s} {name:15s} tick median {med('median_us'):4.0f} us, p99 "
               f"{med('p99_us'):4.0f} us; closed loop {med('wall_ratio_to_bare_loop'):4.1f}x, "
               f"RTF {med('real_time_factor'):.2f}; others "
-              + ", ".join(f"{k} {v:.0f} us" for k, v in others.items()))
+              + ", ".join(f"{k} {v:.0f} us" for k, v in others.items())
+              + ("; their means " + ", ".join(f"{k} {v:.0f} us" for k, v in means.items())
+                 if means else ""))
 PY
 rm -f "$out"

@@ -30,6 +30,7 @@ for name, duration in DURATIONS.items():
     loop = bench._bench_closed_loop(name, 3.0, 3)
     out[name] = {"median_us": tick["median_us"], "p99_us": tick["p99_us"],
                  "other_python_systems_median_us": tick.get("other_python_systems_median_us"),
+                 "other_python_systems_mean_us": tick.get("other_python_systems_mean_us"),
                  "wall_ratio_to_bare_loop": loop["wall_ratio_to_bare_loop"],
                  "real_time_factor": loop["real_time_factor"]}
 print(json.dumps({"package": bench.__file__, **out}))

@@ -127,8 +127,10 @@ class HumanBodies(LeafSystem):
         obstacle_regions: per obstacle, the sorted region codes of its spheres.
     """
 
-    #: Ticks per block of the sampled table (``sample_period``).
-    TABLE_BLOCK = 1024
+    #: Ticks per block of the sampled table (``sample_period``): a block of two people costs
+    #: ~2.6 ms once (~10 µs per tick); 1,024 ticks cost 16 ms at once, 128 hardly less than
+    #: 256 (the time-batch API's fixed cost per call).
+    TABLE_BLOCK = 256
 
     def __init__(self, humans: list[HumanBodyConfig], scene_graph: SceneGraph | None,
                  people=(), source_name: str = "human_bodies",
