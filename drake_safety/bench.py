@@ -17,7 +17,9 @@ Sections (keys of the JSON ``run_benchmarks`` returns; ``format_table`` prints t
 * ``closed_loop``: ``SimulateScenario`` (headless, its loggers) against a bare Drake loop of
   the same world and duration (discrete MultibodyPlant + SceneGraph from ``world.AddWorld``,
   PidController with the diagram's gains, gravity compensation when the scenario has it, a
-  TrajectorySource of the nominal task trajectory, two loggers), built and timed in this run.
+  TrajectorySource of the nominal task trajectory, two loggers), built and timed in this run,
+  in pairs back to back: the median of the pairs' ratios (a slow phase of a shared machine
+  slows both runs of a pair).
 * ``scaling``: three evaluations per tick (measured, planned, commanded with the mass matrix)
   timed directly against obstacle sphere count (CRS arm) and joint count (planar 3, CRS 6,
   generated 12- and 24-joint chains).
@@ -99,7 +101,7 @@ class _Settings:
         self.tick_duration = {"crs_two_people": 1.8, "planar_clear": 1.5} if quick else \
             {"crs_two_people": 4.0, "planar_clear": 3.0}
         self.loop_duration = 0.3 if quick else 3.0
-        self.bare_repeats = 1 if quick else 3
+        self.loop_pairs = 1 if quick else 3
         self.scaling_samples = 40 if quick else 300
         self.distance_configs = 100 if quick else 1000
         self.startup_runs = 2
@@ -521,22 +523,31 @@ def _bare_loop(scenario, gains, duration: float) -> tuple[float, str]:
     return time.perf_counter() - t0, parts
 
 
-def _bench_closed_loop(name: str, duration: float, repeats: int) -> dict:
+def _bench_closed_loop(name: str, duration: float, pairs: int) -> dict:
     from drake_safety.run import SimulateScenario
     from drake_safety.scenario import LoadScenario
 
     scenario = LoadScenario(name)
-    gc.collect()
-    t0 = time.perf_counter()
-    result = SimulateScenario(scenario, duration=duration)
-    call_wall = time.perf_counter() - t0
-    wall = float(result.summary["wall_time_s"])
-    gains = _pid_gains(_station(result.diagram), scenario)
-    bare, parts = min(_bare_loop(scenario, gains, duration) for _ in range(repeats))
-    return {"scenario": name, "simulated_s": float(duration), "wall_s": wall,
-            "bare_wall_s": bare, "wall_ratio_to_bare_loop": wall / bare,
+    walls, bares, calls = [], [], []
+    gains = parts = None
+    for _ in range(pairs):  # back to back: a slow phase of the machine hits both
+        gc.collect()
+        t0 = time.perf_counter()
+        result = SimulateScenario(scenario, duration=duration)
+        calls.append(time.perf_counter() - t0)
+        walls.append(float(result.summary["wall_time_s"]))
+        if gains is None:
+            gains = _pid_gains(_station(result.diagram), scenario)
+        bare, parts = _bare_loop(scenario, gains, duration)
+        bares.append(bare)
+    ratios = [w / b for w, b in zip(walls, bares, strict=True)]
+    wall, bare = float(np.median(walls)), float(np.median(bares))
+    return {"scenario": name, "simulated_s": float(duration), "pairs": pairs,
+            "wall_s": wall, "bare_wall_s": bare,
+            "wall_ratio_to_bare_loop": float(np.median(ratios)),
+            "wall_ratios": ratios, "ratio_of_fastest": min(walls) / min(bares),
             "real_time_factor": duration / wall, "bare_real_time_factor": duration / bare,
-            "simulate_scenario_call_s": call_wall, "bare_loop": parts}
+            "simulate_scenario_call_s": float(np.median(calls)), "bare_loop": parts}
 
 
 # ------------------------------------------------------------------------------ scaling
@@ -1153,7 +1164,7 @@ def run_benchmarks(quick: bool = False) -> dict:
     results["safety_tick"] = _primary([_bench_safety_tick(name, settings.tick_duration[name])
                                        for name in SCENARIOS])
     results["closed_loop"] = _primary([
-        _bench_closed_loop(name, settings.loop_duration, settings.bare_repeats)
+        _bench_closed_loop(name, settings.loop_duration, settings.loop_pairs)
         for name in SCENARIOS])
     results["scaling"] = _bench_scaling(settings)
     results["distances"] = _bench_distances(settings)
@@ -1202,8 +1213,10 @@ def format_table(results: dict) -> list[str]:
                  ", ".join(f"{k} {_us(v)}" for k, v in other.items())))
     for e in results["closed_loop"]["by_scenario"]:
         add(("closed_loop", f"{e['scenario']} ({e['simulated_s']:g} s)",
-             "wall / bare loop", f"{e['wall_ratio_to_bare_loop']:.1f}x "
-             f"({e['wall_s']:.2f} s / {e['bare_wall_s']:.3f} s)"))
+             f"wall / bare loop (median of {e['pairs']} pairs)",
+             f"{e['wall_ratio_to_bare_loop']:.1f}x ({e['wall_s']:.2f} s / "
+             f"{e['bare_wall_s']:.3f} s; pairs "
+             + ", ".join(f"{r:.1f}x" for r in e["wall_ratios"]) + ")"))
         add(("", "", "real-time factor (diagram / bare)",
              f"{e['real_time_factor']:.2f} / {e['bare_real_time_factor']:.1f}"))
     s = results["scaling"]
