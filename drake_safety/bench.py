@@ -24,7 +24,8 @@ Sections (keys of the JSON ``run_benchmarks`` returns; ``format_table`` prints t
   timed directly against obstacle sphere count (CRS arm) and joint count (planar 3, CRS 6,
   generated 12- and 24-joint chains).
 * ``distances``: sphere-set distances against SceneGraph's exact signed distances for the CRS
-  arm and the two people of crs_two_people (conservativeness and speed).
+  arm and the two people of crs_two_people (conservativeness and speed: the pair queries and
+  the evaluations alternated, each the best of three passes).
 * ``startup``: ``python -c`` subprocesses from start to the first simulated tick of crs_fig7.
 * ``micro``: the pure-math micro-benchmarks (vectorised against loops).
 * ``replanning``: every replan request of a run of ``REPLAN_SCENARIOS``, planned again by each
@@ -104,6 +105,7 @@ class _Settings:
         self.loop_pairs = 1 if quick else 3
         self.scaling_samples = 40 if quick else 300
         self.distance_configs = 100 if quick else 1000
+        self.distance_repeats = 1 if quick else 3
         self.startup_runs = 2
         self.micro_repeats = 3 if quick else 7
         self.replan_scenarios = REPLAN_SCENARIOS[:1] if quick else REPLAN_SCENARIOS
@@ -753,16 +755,31 @@ def _bench_distances(settings: _Settings, person_time: float = 3.0) -> dict:
     for _ in range(3):
         evaluation.evaluate(Q[0], v0, obstacles)
     exact = np.full((n_cfg, L, P), np.inf)
+
+    def pair_queries():
+        for c, q in enumerate(Q):
+            plant.SetPositions(plant_context, arm, q)
+            query = query_port.Eval(sg_context)
+            for k, a_ids in enumerate(link_ids):
+                for p, b_ids in enumerate(person_ids):
+                    exact[c, k, p] = min(
+                        query.ComputeSignedDistancePairClosestPoints(a, b).distance
+                        for a in a_ids for b in b_ids)
+
+    reports = []
+
+    def sphere_evaluations():
+        reports.clear()
+        for q in Q:
+            reports.append(evaluation.evaluate(q, v0, obstacles))
+
+    # The two passes the speed-up compares, alternated and each the best of its repeats: a
+    # slow phase of a shared machine during one pass would otherwise decide the ratio.
     gc.collect()
-    t0 = time.perf_counter()
-    for c, q in enumerate(Q):
-        plant.SetPositions(plant_context, arm, q)
-        query = query_port.Eval(sg_context)
-        for k, a_ids in enumerate(link_ids):
-            for p, b_ids in enumerate(person_ids):
-                exact[c, k, p] = min(query.ComputeSignedDistancePairClosestPoints(a, b).distance
-                                     for a in a_ids for b in b_ids)
-    t_pairs = time.perf_counter() - t0
+    t_pairs = t_eval = math.inf
+    for _ in range(settings.distance_repeats):
+        t_pairs = min(t_pairs, _best_time(pair_queries, 1))
+        t_eval = min(t_eval, _best_time(sphere_evaluations, 1))
 
     pairwise = np.full((n_cfg, L, P), np.inf)
     t0 = time.perf_counter()
@@ -781,11 +798,6 @@ def _bench_distances(settings: _Settings, person_time: float = 3.0) -> dict:
         t_pairwise, pairwise_diff = math.nan, math.nan
 
     sphere = np.full((n_cfg, L, P), np.inf)
-    reports = []
-    t0 = time.perf_counter()
-    for q in Q:
-        reports.append(evaluation.evaluate(q, v0, obstacles))
-    t_eval = time.perf_counter() - t0
     for c, report in enumerate(reports):
         for k, p, d in zip(report.link, report.obstacle, report.distance, strict=True):
             sphere[c, int(k), int(p)] = min(sphere[c, int(k), int(p)], d)
