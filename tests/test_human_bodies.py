@@ -624,6 +624,9 @@ def test_sampled_table_is_used_on_the_grid_only():
         np.testing.assert_array_equal(sampled.true_spheres_at(t).p_WC,
                                       sampled._snapshot_at(t).spheres.p_WC)  # noqa: SLF001
     assert HumanBodies(HUMANS, None)._sampled_spheres(0.25) is None  # noqa: SLF001
+    for t in (math.inf, math.nan):  # as without a table: a set whose stamp is a problem
+        assert sampled._sampled_spheres(t) is None  # noqa: SLF001
+        assert any("stamp" in p for p in sampled.true_spheres_at(t).problems())
 
 
 def test_sampled_table_with_a_non_finite_value_falls_back_to_the_direct_evaluation():

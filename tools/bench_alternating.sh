@@ -7,7 +7,11 @@
 #   git worktree add /tmp/before <commit>
 #   bash tools/bench_alternating.sh /tmp/before 4
 set -euo pipefail
-before=${1:?usage: bench_alternating.sh BEFORE_CHECKOUT [ROUNDS]}
+before=$(cd "${1:?usage: bench_alternating.sh BEFORE_CHECKOUT [ROUNDS]}" && pwd -P)
+if [ ! -d "$before/drake_safety" ]; then
+  echo "bench_alternating.sh: $before has no drake_safety package" >&2
+  exit 2
+fi
 rounds=${2:-4}
 here=$(cd "$(dirname "$0")" && pwd)
 python=${PYTHON:-python}
@@ -20,9 +24,11 @@ cat "$out"
 "$python" - "$out" "$before" <<'PY'
 import json, statistics, sys
 runs = [json.loads(line) for line in open(sys.argv[1])]
-before = sys.argv[2].rstrip("/")
+import os
+before = os.path.realpath(sys.argv[2]) + os.sep
 for side in ("before", "after"):
-    rows = [r for r in runs if (r["package"].startswith(before)) == (side == "before")]
+    rows = [r for r in runs
+            if os.path.realpath(r["package"]).startswith(before) == (side == "before")]
     for name in ("crs_two_people", "planar_clear"):
         med = lambda key: statistics.median(r[name][key] for r in rows)  # noqa: E731
         def others_of(key):

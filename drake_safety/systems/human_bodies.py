@@ -377,8 +377,8 @@ class HumanBodies(LeafSystem):
         """``true_spheres`` at t from the sampled table, or None (no table, t off its grid,
         or a block with a non-finite value: the direct evaluation then reports it)."""
         period = self._sample_period
-        if period is None:
-            return None
+        if period is None or not math.isfinite(t):  # a non-finite time: evaluated (and
+            return None  # reported as a problem of the set) directly
         k = round(t / period)
         if k < 0 or abs(t - k * period) > 1e-9:
             return None
