@@ -36,7 +36,8 @@ Sections (keys of the JSON ``run_benchmarks`` returns; ``format_table`` prints t
   the perception have), and the package's three 1 kHz Python systems wired as in the
   diagram with empty callbacks, per tick of the simulator's wall time; and one crs_two_people
   evaluation (measured state, 76 obstacle spheres) in a tight loop, whole and its Drake calls
-  (SetPositions + CalcMassMatrix) alone, to set against ``safety_tick``'s in-simulator
+  (SetPositions + CalcMassMatrix) and its compiled kernel call alone (also for planar_clear's
+  2 obstacle spheres: the call's fixed cost), to set against ``safety_tick``'s in-simulator
   ``evaluate_mean_us``.
 * ``camera``: the depth-camera pipeline's cost per frame (``CAMERA_SCENARIOS`` headless: the
   wall time of each ``CameraPerception`` update, i.e. render, stereo noise, depth pipeline and
@@ -1128,8 +1129,35 @@ def _bench_floor(settings: _Settings) -> dict:
         "scenario": PRIMARY, "obstacle_spheres": len(obstacles),
         "tight_loop_us": _median_time(lambda: evaluation.evaluate(q, v, obstacles, 2.0),
                                       samples) * 1e6,
-        "drake_calls_tight_loop_us": _median_time(drake_calls, samples) * 1e6}
+        "drake_calls_tight_loop_us": _median_time(drake_calls, samples) * 1e6,
+        "kernel_call_us": _kernel_call_us(evaluation, q, v, obstacles, samples)}
+    planar = LoadScenario("planar_clear")
+    station = MakeSafetyDiagram(planar)
+    context = station.CreateDefaultContext()
+    context.SetTime(1.5)
+    obstacles = station.GetOutputPort("true_spheres").Eval(context)
+    evaluation = station.GetSubsystemByName("safety_planner").evaluation
+    q = np.array(planar.robot.initial_q, float)
+    out["evaluation_planar"] = {
+        "scenario": "planar_clear", "obstacle_spheres": len(obstacles),
+        "kernel_call_us": _kernel_call_us(evaluation, q, np.full(q.shape, 0.3), obstacles,
+                                          samples)}
     return out
+
+
+def _kernel_call_us(evaluation, q, v, obstacles, samples: int) -> float:
+    """The median time [us] of one ``evaluation_kernel.evaluate_state`` call from Python at
+    (q, v), as ``DangerEvaluation._fused`` makes it (the mass matrix computed beforehand)."""
+    from drake_safety.core import evaluation_kernel
+    from drake_safety.danger_evaluation import _NO_SUMMARY
+
+    evaluation.plant.SetPositions(evaluation._context, q)  # noqa: SLF001
+    M = np.ascontiguousarray(evaluation.plant.CalcMassMatrix(evaluation._context))  # noqa: SLF001
+    args = (q, v, *evaluation._chain_args, obstacles.p_WC, obstacles.radii,  # noqa: SLF001
+            obstacles.v_WC, obstacles.obstacle_ids, obstacles.regions,
+            evaluation._region_weight, M, *evaluation._kernel_constants,  # noqa: SLF001
+            _NO_SUMMARY)
+    return _median_time(lambda: evaluation_kernel.evaluate_state(*args), samples) * 1e6
 
 
 def _bench_camera(settings: _Settings) -> dict:
@@ -1287,8 +1315,12 @@ def format_table(results: dict) -> list[str]:
              _us(fl["empty_topology_tick_us"])))
         ev = fl["evaluation"]
         add(("", f"one {ev['scenario']} evaluation", "tight loop: whole / Drake's "
-             "SetPositions + M", f"{_us(ev['tight_loop_us'])} / "
-             f"{_us(ev['drake_calls_tight_loop_us'])}"))
+             "SetPositions + M / the kernel call", f"{_us(ev['tight_loop_us'])} / "
+             f"{_us(ev['drake_calls_tight_loop_us'])} / {_us(ev['kernel_call_us'])}"))
+        ep = fl.get("evaluation_planar")
+        if ep:
+            add(("", f"one {ep['scenario']} evaluation ({ep['obstacle_spheres']} obstacle "
+                 "spheres)", "tight loop: the kernel call", _us(ep["kernel_call_us"])))
     for name, e in results.get("camera", {"by_scenario": {}})["by_scenario"].items():
         add(("camera", f"{name} ({e['frames']} frames)", "per frame median / p99",
              f"{e['median_ms']:.1f} ms / {e['p99_ms']:.1f} ms"))

@@ -66,6 +66,9 @@ def test_bench_quick_prints_a_table_and_writes_json(tmp_path, capsys):
     assert floor["evaluation"]["obstacle_spheres"] == 76
     assert 0 < floor["evaluation"]["drake_calls_tight_loop_us"]
     assert 0 < floor["evaluation"]["tight_loop_us"]
+    assert 0 < floor["evaluation"]["kernel_call_us"]
+    assert floor["evaluation_planar"]["obstacle_spheres"] == 2
+    assert 0 < floor["evaluation_planar"]["kernel_call_us"]
     camera = results["camera"]["by_scenario"]
     assert set(camera) == {"crs_fig7_camera", "crs_two_people_camera"}
     for name, e in camera.items():
