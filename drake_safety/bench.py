@@ -34,7 +34,8 @@ Sections (keys of the JSON ``run_benchmarks`` returns; ``format_table`` prints t
   LeafSystem that only reads a 12-vector input and writes an 80-vector state each tick
   (periodic discrete update; unrestricted update with an abstract state, as the planner and
   the perception have), and the package's three 1 kHz Python systems wired as in the
-  diagram with empty callbacks, per tick of the simulator's wall time; and one crs_two_people
+  diagram with empty callbacks, per tick of the simulator's wall time; the run's loggers
+  (``run.LOGGED_PORTS``' widths at 1 kHz); and one crs_two_people
   evaluation (measured state, 76 obstacle spheres) in a tight loop, whole and its Drake calls
   (SetPositions + CalcMassMatrix) and its compiled kernel call alone (also for planar_clear's
   2 obstacle spheres: the call's fixed cost), to set against ``safety_tick``'s in-simulator
@@ -1104,6 +1105,7 @@ def _empty_python_systems_tick_us(kind: str, duration: float) -> float:
 
 def _bench_floor(settings: _Settings) -> dict:
     from drake_safety.diagram import MakeSafetyDiagram
+    from drake_safety.run import LOGGED_PORTS
     from drake_safety.scenario import LoadScenario
 
     out = {f"empty_{kind}_update_tick_us": _empty_python_systems_tick_us(
@@ -1112,6 +1114,8 @@ def _bench_floor(settings: _Settings) -> dict:
         "topology", settings.floor_duration)
     scenario = LoadScenario(PRIMARY)
     station = MakeSafetyDiagram(scenario)
+    out["loggers_tick_us"] = _loggers_tick_us(
+        [station.GetOutputPort(p).size() for p in LOGGED_PORTS], settings.floor_duration)
     context = station.CreateDefaultContext()
     context.SetTime(2.0)  # both people near the arm
     obstacles = station.GetOutputPort("true_spheres").Eval(context)
@@ -1143,6 +1147,29 @@ def _bench_floor(settings: _Settings) -> dict:
         "kernel_call_us": _kernel_call_us(evaluation, q, np.full(q.shape, 0.3), obstacles,
                                           samples)}
     return out
+
+
+def _loggers_tick_us(widths, duration: float) -> float:
+    """Wall time per 1 ms tick [us] of one ``LogVectorOutput`` at 1 kHz per width (constant
+    sources of those widths), less the same diagram without the loggers: what logging every
+    tick costs (``run.LOGGED_PORTS``)."""
+    from pydrake.systems.analysis import Simulator
+    from pydrake.systems.framework import DiagramBuilder
+    from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
+
+    def tick_us(logged: bool) -> float:
+        builder = DiagramBuilder()
+        for width in widths:
+            source = builder.AddSystem(ConstantVectorSource(np.ones(width)))
+            if logged:
+                LogVectorOutput(source.get_output_port(), builder, 1e-3)
+        simulator = Simulator(builder.Build())
+        simulator.Initialize()
+        t0 = time.perf_counter()
+        simulator.AdvanceTo(duration)
+        return (time.perf_counter() - t0) / (duration / 1e-3) * 1e6
+
+    return tick_us(True) - tick_us(False)
 
 
 def _kernel_call_us(evaluation, q, v, obstacles, samples: int) -> float:
@@ -1313,6 +1340,8 @@ def format_table(results: dict) -> list[str]:
              f"{_us(fl['empty_unrestricted_update_tick_us'])}"))
         add(("", "the 3 Python systems' topology, empty", "per tick",
              _us(fl["empty_topology_tick_us"])))
+        if "loggers_tick_us" in fl:
+            add(("", "the run's loggers at 1 kHz", "per tick", _us(fl["loggers_tick_us"])))
         ev = fl["evaluation"]
         add(("", f"one {ev['scenario']} evaluation", "tight loop: whole / Drake's "
              "SetPositions + M / the kernel call", f"{_us(ev['tight_loop_us'])} / "

@@ -67,6 +67,7 @@ def test_bench_quick_prints_a_table_and_writes_json(tmp_path, capsys):
     assert 0 < floor["evaluation"]["drake_calls_tight_loop_us"]
     assert 0 < floor["evaluation"]["tight_loop_us"]
     assert 0 < floor["evaluation"]["kernel_call_us"]
+    assert math.isfinite(floor["loggers_tick_us"])  # a difference of two timings
     assert floor["evaluation_planar"]["obstacle_spheres"] == 2
     assert 0 < floor["evaluation_planar"]["kernel_call_us"]
     camera = results["camera"]["by_scenario"]
