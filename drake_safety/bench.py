@@ -1027,7 +1027,6 @@ def _empty_python_systems_tick_us(kind: str, duration: float) -> float:
       update reading it and a 12-vector, writing a discrete and an abstract state
       (SafetyPlanner)."""
     from pydrake.common.value import AbstractValue
-    from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder, LeafSystem
     from pydrake.systems.primitives import ConstantVectorSource
 
@@ -1096,7 +1095,14 @@ def _empty_python_systems_tick_us(kind: str, duration: float) -> float:
         source, sampler = builder.AddSystem(Source()), builder.AddSystem(Sampler())
         builder.Connect(source.out, sampler.inp)
         builder.Connect(sampler.out, consumer.inp)
-    simulator = Simulator(builder.Build())
+    return _simulated_tick_us(builder.Build(), duration)
+
+
+def _simulated_tick_us(diagram, duration: float) -> float:
+    """Wall time per 1 ms tick [us] of simulating ``diagram`` for ``duration`` s."""
+    from pydrake.systems.analysis import Simulator
+
+    simulator = Simulator(diagram)
     simulator.Initialize()
     t0 = time.perf_counter()
     simulator.AdvanceTo(duration)
@@ -1153,7 +1159,6 @@ def _loggers_tick_us(widths, duration: float) -> float:
     """Wall time per 1 ms tick [us] of one ``LogVectorOutput`` at 1 kHz per width (constant
     sources of those widths), less the same diagram without the loggers: what logging every
     tick costs (``run.LOGGED_PORTS``)."""
-    from pydrake.systems.analysis import Simulator
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import ConstantVectorSource, LogVectorOutput
 
@@ -1163,11 +1168,7 @@ def _loggers_tick_us(widths, duration: float) -> float:
             source = builder.AddSystem(ConstantVectorSource(np.ones(width)))
             if logged:
                 LogVectorOutput(source.get_output_port(), builder, 1e-3)
-        simulator = Simulator(builder.Build())
-        simulator.Initialize()
-        t0 = time.perf_counter()
-        simulator.AdvanceTo(duration)
-        return (time.perf_counter() - t0) / (duration / 1e-3) * 1e6
+        return _simulated_tick_us(builder.Build(), duration)
 
     return tick_us(True) - tick_us(False)
 
@@ -1176,14 +1177,10 @@ def _kernel_call_us(evaluation, q, v, obstacles, samples: int) -> float:
     """The median time [us] of one ``evaluation_kernel.evaluate_state`` call from Python at
     (q, v), as ``DangerEvaluation._fused`` makes it (the mass matrix computed beforehand)."""
     from drake_safety.core import evaluation_kernel
-    from drake_safety.danger_evaluation import _NO_SUMMARY
 
     evaluation.plant.SetPositions(evaluation._context, q)  # noqa: SLF001
-    M = np.ascontiguousarray(evaluation.plant.CalcMassMatrix(evaluation._context))  # noqa: SLF001
-    args = (q, v, *evaluation._chain_args, obstacles.p_WC, obstacles.radii,  # noqa: SLF001
-            obstacles.v_WC, obstacles.obstacle_ids, obstacles.regions,
-            evaluation._region_weight, M, *evaluation._kernel_constants,  # noqa: SLF001
-            _NO_SUMMARY)
+    args = evaluation.kernel_arguments(
+        q, v, obstacles, evaluation.plant.CalcMassMatrix(evaluation._context))  # noqa: SLF001
     return _median_time(lambda: evaluation_kernel.evaluate_state(*args), samples) * 1e6
 
 

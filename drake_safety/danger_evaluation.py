@@ -331,10 +331,7 @@ class DangerEvaluation:
         self.plant.SetPositions(self._context, q)
         M = self.plant.CalcMassMatrix(self._context)
         status, ints, floats, terms, m_u, region = evaluation_kernel.evaluate_state(
-            q, v, *self._chain_args, obstacles.p_WC, obstacles.radii, obstacles.v_WC,
-            obstacles.obstacle_ids, obstacles.regions, self._region_weight,
-            np.ascontiguousarray(M),
-            *self._kernel_constants, _NO_SUMMARY if summary is None else summary)
+            *self.kernel_arguments(q, v, obstacles, M, summary))
         if status in (evaluation_kernel.MASS_MATRIX_REFUSED,
                       evaluation_kernel.NONFINITE_STATE):
             return None  # the step-by-step path solves in NumPy or names the problem
@@ -356,6 +353,15 @@ class DangerEvaluation:
             # the cached max_di, known here (every DI is finite: status OK)
             max_di=max(di.tolist()) if m else 0.0)
         return report, M
+
+    def kernel_arguments(self, q, v, obstacles: SphereSet, M, summary=None) -> tuple:
+        """The arguments of ``evaluation_kernel.evaluate_state`` at (q, v) (C-contiguous
+        float64) against ``obstacles`` with the mass matrix M(q); ``summary`` as for
+        ``evaluate``. Only for arms the compiled kinematics model (``kinematics`` not None)."""
+        return (q, v, *self._chain_args, obstacles.p_WC, obstacles.radii, obstacles.v_WC,
+                obstacles.obstacle_ids, obstacles.regions, self._region_weight,
+                np.ascontiguousarray(M), *self._kernel_constants,
+                _NO_SUMMARY if summary is None else summary)
 
     def _step_by_step(self, q, v, obstacles, time, with_mass_matrix):
         """The evaluation one kernel or Drake call at a time (arms the compiled kinematics

@@ -146,17 +146,21 @@ class SphereSet:
                              f"fit a set of {n} spheres")
         for a in (p, v, r):
             a.setflags(write=False)
-        out = object.__new__(SphereSet)
-        for name, value in (("p_WC", p), ("radii", r), ("v_WC", v),
-                            ("obstacle_ids", self.obstacle_ids), ("regions", self.regions),
-                            ("stamp", float(stamp))):
-            object.__setattr__(out, name, value)
+        out = self._with_motion(p, v, r, stamp, None)
         # ids and regions are this set's (checked when it was made: a regions problem, if
         # any, is in its problems and checked again here)
-        object.__setattr__(out, "_problems", out._find_problems(
-            regions_checked=not any("regions" in q for q in self._problems)))
+        out.__dict__["_problems"] = out._find_problems(
+            regions_checked=not any("regions" in q for q in self._problems))
+        return out
+
+    def _with_motion(self, p_WC, v_WC, radii, stamp, problems) -> SphereSet:
+        """This set's ids, regions (and grouping) with new arrays, as they are (no copy, no
+        check; ``problems`` recorded as given)."""
+        out = object.__new__(SphereSet)
+        out.__dict__.update(p_WC=p_WC, radii=radii, v_WC=v_WC, obstacle_ids=self.obstacle_ids,
+                            regions=self.regions, stamp=float(stamp), _problems=problems)
         if "obstacle_groups" in self.__dict__:  # same ids: the same grouping
-            object.__setattr__(out, "obstacle_groups", self.__dict__["obstacle_groups"])
+            out.__dict__["obstacle_groups"] = self.__dict__["obstacle_groups"]
         return out
 
     def moved_checked(self, p_WC: np.ndarray, v_WC: np.ndarray, stamp: float) -> SphereSet:
@@ -168,13 +172,7 @@ class SphereSet:
         if (p_WC.shape != (n, 3) or v_WC.shape != (n, 3) or self._problems
                 or not math.isfinite(stamp)):
             return self.moved(p_WC, v_WC, stamp)
-        out = object.__new__(SphereSet)
-        out.__dict__.update(p_WC=p_WC, radii=self.radii, v_WC=v_WC,
-                            obstacle_ids=self.obstacle_ids, regions=self.regions,
-                            stamp=float(stamp), _problems=())
-        if "obstacle_groups" in self.__dict__:
-            out.__dict__["obstacle_groups"] = self.__dict__["obstacle_groups"]
-        return out
+        return self._with_motion(p_WC, v_WC, self.radii, stamp, ())
 
     @staticmethod
     def empty(stamp: float = 0.0) -> SphereSet:

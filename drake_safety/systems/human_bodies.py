@@ -148,7 +148,7 @@ class HumanBodies(LeafSystem):
             sample_period: the control period [s], or None. When given, ``true_spheres`` at
                 the times k · sample_period (where a 1 kHz perception samples it) are read
                 from a table computed ``TABLE_BLOCK`` ticks at a time by the time-batch API
-                (``true_sphere_centres_at_times``' arithmetic, with velocities), validated
+                (``true_spheres_at_times``), validated
                 once per block: the same values up to rounding (~1e-16 m), at a fraction of
                 a per-call evaluation's cost. Other times are evaluated directly.
 
@@ -346,15 +346,26 @@ class HumanBodies(LeafSystem):
     def true_sphere_centres_at_times(self, times) -> np.ndarray:
         """(T, N, 3) the centres of ``true_spheres_at(t).p_WC`` (the same sphere order) at
         every time of ``times`` (T,) [s], vectorised over the times (post-run analysis)."""
+        return self.true_spheres_at_times(times, with_velocities=False)[0]
+
+    def true_spheres_at_times(self, times, with_velocities: bool = True):
+        """(p_WC, v_WC): (T, N, 3) the centres and (unless not ``with_velocities``: None) the
+        velocities of ``true_spheres_at(t)`` at every time of ``times`` (T,) [s], vectorised
+        over the times."""
         t = np.asarray(times, dtype=float).reshape(-1)
-        out = np.empty((t.size, self.num_spheres, 3))
+        p_WC = np.empty((t.size, self.num_spheres, 3))
+        v_WC = np.empty((t.size, self.num_spheres, 3)) if with_velocities else None
         body = self._body_of_sphere
         if self.motions:
             p_WB = np.stack([m.position(t) for m in self.motions], axis=1)  # (T, H, 3)
-            np.add(p_WB[:, body], self._p_BS, out=out[:, :len(body)])
+            np.add(p_WB[:, body], self._p_BS, out=p_WC[:, :len(body)])
+            if with_velocities:
+                v_WB = np.stack([m.velocity(t) for m in self.motions], axis=1)
+                v_WC[:, :len(body)] = v_WB[:, body]
         for k, model in enumerate(self.person_models):
-            model.spheres_into(t, out[:, self._person_rows[k]])
-        return out
+            rows = self._person_rows[k]
+            model.spheres_into(t, p_WC[:, rows], None if v_WC is None else v_WC[:, rows])
+        return p_WC, v_WC
 
     def body_positions_at_times(self, times) -> np.ndarray:
         """(T, num_bodies, 3) ``body_positions_at`` at every time of ``times`` (T,) [s]."""
@@ -395,18 +406,8 @@ class HumanBodies(LeafSystem):
         """(block, p_WC, v_WC, valid) of the ticks block · TABLE_BLOCK + 0 .. TABLE_BLOCK - 1
         (one block is kept: a simulation asks for increasing times)."""
         size = self.TABLE_BLOCK
-        t = np.arange(block * size, (block + 1) * size) * self._sample_period
-        n = self.num_spheres
-        p_WC, v_WC = np.empty((size, n, 3)), np.empty((size, n, 3))
-        body = self._body_of_sphere
-        if self.motions:
-            p_WB = np.stack([m.position(t) for m in self.motions], axis=1)  # (T, H, 3)
-            v_WB = np.stack([m.velocity(t) for m in self.motions], axis=1)
-            np.add(p_WB[:, body], self._p_BS, out=p_WC[:, :len(body)])
-            v_WC[:, :len(body)] = v_WB[:, body]
-        for k, model in enumerate(self.person_models):
-            rows = self._person_rows[k]
-            model.spheres_into(t, p_WC[:, rows], v_WC[:, rows])
+        p_WC, v_WC = self.true_spheres_at_times(
+            np.arange(block * size, (block + 1) * size) * self._sample_period)
         for a in (p_WC, v_WC):
             a.setflags(write=False)
         valid = bool(np.isfinite(p_WC).all() and np.isfinite(v_WC).all())

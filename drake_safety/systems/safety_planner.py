@@ -85,19 +85,6 @@ MAX_PLAN_S = 600.0
 _STOPPED = ("controlled stop: no danger evaluated to act on",)
 
 
-class _ZeroForces(dict):
-    """Read-only zero force vectors by joint count (the forces of a tick that follows a plan)."""
-
-    def __missing__(self, n):
-        zeros = np.zeros(n)
-        zeros.setflags(write=False)
-        self[n] = zeros
-        return zeros
-
-
-_ZERO_FORCES = _ZeroForces()
-
-
 def _max_abs(a) -> float:
     """max |a_i| of a small finite vector (0 when empty), in scalar Python: a NumPy
     reduction costs more than the arithmetic at this size."""
@@ -163,6 +150,8 @@ class SafetyPlanner(LeafSystem):
         if initial_plan.table.shape[1] != 2 * n:
             raise ValueError(f"SafetyPlanner initial plan must have {2 * n} columns")
         self._v_lower = -self._v_limit
+        self._no_forces = np.zeros(n)  # the forces of a tick that follows a plan
+        self._no_forces.setflags(write=False)
         self._rest_speed = float(rest_speed)
         self._stale_timeout = float(stale_timeout)
         self._enabled = bool(enabled)
@@ -370,7 +359,7 @@ class SafetyPlanner(LeafSystem):
             commanded, M = evaluate(q_c, v_c, obstacles, t, with_mass_matrix=True)
         reasons, fault_kind = self._fault_reasons(t, obstacles, (measured, planned, commanded))
         di_m = measured.max_di
-        force = _ZERO_FORCES[n]
+        force = self._no_forces
 
         if not self._enabled:  # --no-safety: the plan drives the arm, danger only logged
             q_c, v_c = self._clamp(plan.state(t))
