@@ -134,13 +134,16 @@ class SphereSet:
         did not change (ids and regions were checked when this set was made).
 
         p_WC and v_WC must have this set's shape (a ValueError otherwise); they and ``radii``
-        are copied read-only. Their problems (NaN, inf, negative radii, a non-finite stamp)
-        are recorded as ``problems()``, never raised, as with ``validate=False``.
+        are copied read-only, except this set's own centres and radii, which are kept (they
+        are read-only copies already). Their problems (NaN, inf, negative radii, a non-finite
+        stamp) are recorded as ``problems()``, never raised, as with ``validate=False``.
         """
         n = self.radii.shape[0]
-        p = np.array(p_WC, dtype=float, copy=True, order="C")
+        p = (p_WC if p_WC is self.p_WC
+             else np.array(p_WC, dtype=float, copy=True, order="C"))
         v = np.array(v_WC, dtype=float, copy=True, order="C")
-        r = self.radii if radii is None else np.array(radii, dtype=float, copy=True, order="C")
+        r = (self.radii if radii is None or radii is self.radii
+             else np.array(radii, dtype=float, copy=True, order="C"))
         if p.shape != (n, 3) or v.shape != (n, 3) or r.shape != (n,):
             raise ValueError(f"SphereSet.moved: shapes {p.shape}, {v.shape}, {r.shape} do not "
                              f"fit a set of {n} spheres")

@@ -31,8 +31,6 @@ pedestal, the table) stay in the background.
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 from pydrake.geometry import (
     ClippingRange,
@@ -333,9 +331,3 @@ def CaptureBackgrounds(scenario: Scenario) -> dict[str, list[np.ndarray]]:
                                camera.min_depth_m, camera.max_depth_m) for k in range(n)]
     return frames
 
-
-def CaptureBackground(scenario: Scenario, camera: DepthCameraConfig) -> list[np.ndarray]:
-    """``CaptureBackgrounds`` for one camera (need not be one of the scenario's)."""
-    one = dataclasses.replace(scenario, perception=dataclasses.replace(
-        scenario.perception, cameras=[camera]))
-    return CaptureBackgrounds(one)[camera.name]

@@ -62,3 +62,13 @@ class FaultWindows:
             return 0.0
         hit = (t >= w[:, 0] - TIME_TOLERANCE_S) & (t < w[:, 1] - TIME_TOLERANCE_S)
         return float(w[hit, 2].max()) if hit.any() else 0.0
+
+
+def NewestDelivered(release_times, now: float) -> int:
+    """Index of the newest of ``release_times`` (oldest first) at or before ``now`` (within
+    TIME_TOLERANCE_S), or -1: the sample a perception with latency delivers at ``now``."""
+    cutoff = now + TIME_TOLERANCE_S
+    for i in range(len(release_times) - 1, -1, -1):  # newest first: few are kept
+        if release_times[i] <= cutoff:
+            return i
+    return -1

@@ -680,7 +680,6 @@ class DepthPipeline:
             raise ValueError(f"camera {camera.name!r} is {camera.width} x {camera.height} but "
                              f"the intrinsics are {intrinsics.width} x {intrinsics.height}")
         self._intrinsics = intrinsics
-        self._X_WC = X_WC
         self._R_WC, self._p_WC = _pose(X_WC)
         self._pipeline = pipeline
         self._camera = camera
@@ -709,15 +708,6 @@ class DepthPipeline:
     @property
     def intrinsics(self) -> CameraIntrinsics:
         return self._intrinsics
-
-    @property
-    def X_WC(self):
-        return self._X_WC
-
-    @property
-    def camera_position(self) -> np.ndarray:
-        """p_WC [m]."""
-        return self._p_WC.copy()
 
     @property
     def background(self) -> BackgroundModel | None:

@@ -82,7 +82,7 @@ from pydrake.systems.sensors import ImageDepth32F
 from drake_safety.core.spheres import SphereSet
 from drake_safety.perception.camera_model import apply_stereo_noise
 from drake_safety.perception.depth_camera import CameraIntrinsicsOf, CameraPoseOf
-from drake_safety.perception.fault_windows import TIME_TOLERANCE_S, FaultWindows
+from drake_safety.perception.fault_windows import FaultWindows, NewestDelivered
 from drake_safety.perception.pipeline import DepthPipeline
 from drake_safety.perception.tracker import PersonTracker, TrackerState
 from drake_safety.scenario import PerceptionConfig
@@ -253,19 +253,15 @@ class CameraState:
         queue: frames awaiting or in delivery, oldest first.
         tracker: the PersonTracker's state.
         last_frames: each camera's last frame (None before its first).
-        hold_from_id: while held, the tracker's next id before the update that lost the
-            track (a track with an id at least this, started since, is a person seen again);
-            None when not held.
         log: the frame log as a linked list (previous, FrameRecord) (None: empty).
-        held_tracks: while held, the lost tracks (``tracker.Track``, their last spheres)
-            that hold it.
+        held_tracks: the lost tracks (``tracker.Track``, their last spheres) that hold the
+            output (empty: not held).
     """
 
     tick: int | None = None
     queue: tuple[_Delivery, ...] = ()
     tracker: TrackerState = dataclasses.field(default_factory=TrackerState)
     last_frames: tuple = ()
-    hold_from_id: int | None = None
     log: tuple | None = None
     held_tracks: tuple = ()
 
@@ -369,27 +365,9 @@ class CameraPerception(LeafSystem):
         return self._config
 
     @property
-    def frame_period(self) -> float:
-        """1 / fps [s]."""
-        return self._period
-
-    @property
-    def latency(self) -> float:
-        """pipeline.latency_s [s]."""
-        return self._latency
-
-    @property
     def warmup_frames(self) -> int:
         """Frames processed before t = 0 (module docstring)."""
         return self._warmup
-
-    @property
-    def pipelines(self) -> list[DepthPipeline]:
-        return list(self._pipelines)
-
-    @property
-    def reach_zone(self) -> ReachZone | None:
-        return self._reach_zone
 
     def get_state(self, context) -> CameraState:
         return context.get_abstract_state(self._state_index).get_value()
@@ -484,15 +462,12 @@ class CameraPerception(LeafSystem):
         tracker_state, out = self._tracker.step(old.tracker, t, detections if usable else ())
         seen = _seen_spheres(out)
         spheres = self._without_accounted(tracker_state, out, seen)
-        hold_from, held_tracks = old.hold_from_id, old.held_tracks
+        held_tracks = old.held_tracks
         if out.lost:  # also in frames without data: nothing seen accounts for them then
-            lost = self._unaccounted(old.tracker, out, seen)
-            if lost:
-                hold_from = old.tracker.next_id if hold_from is None else hold_from
-                held_tracks = held_tracks + lost
-        if hold_from is not None and usable and self.seen_again(held_tracks, seen, t):
-            hold_from, held_tracks = None, ()
-        used = usable and hold_from is None
+            held_tracks = held_tracks + self._unaccounted(old.tracker, out, seen)
+        if held_tracks and usable and self.seen_again(held_tracks, seen, t):
+            held_tracks = ()
+        used = usable and not held_tracks
         queue = old.queue
         release = math.nan
         if used:
@@ -505,8 +480,8 @@ class CameraPerception(LeafSystem):
             held=usable and not used, num_detections=len(detections) if usable else 0,
             release_time=release, spheres=spheres if usable else None,
             q=np.array(q, float), wall_time_s=time.perf_counter() - start)
-        return CameraState(tick, queue, tracker_state, tuple(last), hold_from,
-                           (old.log, record), held_tracks)
+        return CameraState(tick, queue, tracker_state, tuple(last), (old.log, record),
+                           held_tracks)
 
     def seen_again(self, held_tracks, seen: SphereSet, t: float) -> bool:
         """Whether something seen at time t is where a held (lost) person may be by now:
@@ -552,11 +527,9 @@ class CameraPerception(LeafSystem):
                 held.append(track)
         return tuple(held)
 
-    def _delivered_index(self, queue, now: float) -> int:
-        for i in range(len(queue) - 1, -1, -1):  # newest first
-            if queue[i].release_time <= now + TIME_TOLERANCE_S:
-                return i
-        return -1
+    @staticmethod
+    def _delivered_index(queue, now: float) -> int:
+        return NewestDelivered([d.release_time for d in queue], now)
 
     def _pruned(self, queue, now: float):
         """Drops the deliveries older than the one delivered at ``now`` (never needed again)."""

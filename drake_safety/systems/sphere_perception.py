@@ -83,22 +83,13 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from drake_safety.core.spheres import SphereSet, _kernels
-from drake_safety.perception.fault_windows import TIME_TOLERANCE_S, FaultWindows
+from drake_safety.perception.fault_windows import FaultWindows, NewestDelivered
 from drake_safety.perception.tracker import Detection, PersonTracker, TrackerState
 from drake_safety.scenario import PerceptionConfig
 
 #: Stamp of the output before any sample is old enough to be delivered [s].
 NO_SAMPLE_STAMP = -1e9
 
-
-
-def _newest_delivered(deliver_at: tuple[float, ...], now: float) -> int:
-    """Index of the newest delivery time <= ``now`` (within TIME_TOLERANCE_S), or -1."""
-    cutoff = now + TIME_TOLERANCE_S
-    for i in range(len(deliver_at) - 1, -1, -1):  # newest first: few samples are kept
-        if deliver_at[i] <= cutoff:
-            return i
-    return -1
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -256,7 +247,7 @@ class SpherePerception(LeafSystem):
         radii = (_read_only(truth.radii + cfg.radius_inflation_m) if cfg.radius_inflation_m
                  else truth.radii)
         # finite, radii >= 0 (known for the truth's own arrays when it has no problems)
-        unchanged = p_WC is truth.p_WC and radii is truth.radii and not truth._problems  # noqa: SLF001
+        unchanged = p_WC is truth.p_WC and radii is truth.radii and not truth.problems()
         if not (unchanged or _kernels().spheres_valid(p_WC, radii, p_WC)):
             # validate=False: a corrupt measurement is passed on, not raised inside a Drake
             # event; the safety planner sees it through SphereSet.problems() and stops.
@@ -278,12 +269,7 @@ class SpherePerception(LeafSystem):
             v_WC = np.empty_like(p_WC)
             for m, track in zip(members, tracks, strict=True):
                 v_WC[m] = track.v_WC
-        if unchanged and v_WC.flags.c_contiguous and _kernels().spheres_valid(p_WC, radii,
-                                                                             v_WC):
-            # the truth's checked arrays and finite velocities: no copies, no checks again
-            if v_WC.flags.writeable:
-                v_WC.setflags(write=False)
-            return truth.moved_checked(p_WC, v_WC, t), result.state
+        # the truth's own centres and radii are kept by moved (no copy)
         return truth.moved(p_WC, v_WC, t, radii=radii), result.state
 
     def _groups(self, truth: SphereSet):
@@ -306,10 +292,6 @@ class SpherePerception(LeafSystem):
         # and its id cannot be reused while it is held).
         self._groups_cache = (ids_array, hints, members, blocks)
         return hints, members
-
-    def _delivered_index(self, state: PerceptionState, now: float) -> int:
-        """Index of the newest sample delivered by ``now``, or -1."""
-        return _newest_delivered(state.deliver_at, now)
 
     def _sample(self, context, state):
         t = context.get_time()
@@ -339,12 +321,12 @@ class SpherePerception(LeafSystem):
         samples = old.samples + (sample,)
         deliver_at = old.deliver_at + (t + self.delivery_delay(t),)
         # Outputs at times >= t never need samples older than the one delivered at t.
-        keep_from = max(_newest_delivered(deliver_at, t), 0)
+        keep_from = max(NewestDelivered(deliver_at, t), 0)
         state.get_mutable_abstract_state(self._state_index).set_value(
             PerceptionState(samples[keep_from:], deliver_at[keep_from:], tick, tracker))
         return EventStatus.Succeeded()
 
     def _calc_perceived(self, context, output):
         state = self.get_state(context)
-        i = self._delivered_index(state, context.get_time())
+        i = NewestDelivered(state.deliver_at, context.get_time())
         output.set_value(state.samples[i] if i >= 0 else SphereSet.empty(NO_SAMPLE_STAMP))
