@@ -340,8 +340,10 @@ _CHILD = textwrap.dedent("""
     caching.InTreeCacheLocator.ensure_cache_path = read_only  # the package dir
     if {nothing_writable}:
         caching._CacheLocator.ensure_cache_path = read_only  # every cache dir
-    from drake_safety.core import kernels
-    kernels.warm_up()
+    import numpy as np
+    from drake_safety.core import kernels  # compiles (or loads) kernels.py's kernels on import
+    p, r, ids = np.array([[0.0, 0, 0], [1, 0, 0]]), np.full(2, 0.1), np.array([0, 1])
+    kernels.critical_points(p, r, ids, p, r, p, ids, 1e-9, 0.0, 0.0, 1.0)  # and it runs
     print(sum(kernels.critical_points.stats.cache_hits.values()))
 """)
 
