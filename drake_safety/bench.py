@@ -4,7 +4,7 @@ Sections (keys of the JSON ``run_benchmarks`` returns; ``format_table`` prints t
 
 * ``safety_tick``: everything the safety systems compute in one control tick (the danger
   evaluations at the measured and planned states, at the commanded state while evasive, the
-  planner's update), timed as the Simulator calls it: the real diagram (``MakeSafetyDiagram``
+  planner's update), timed as the Simulator calls it: the real diagram (``MakeSafetySimulation``
   with loggers on ``run.LOGGED_PORTS``) runs headless over nominal and evasive phases while
   timing wrappers accumulate ``perf_counter`` time per (subsystem, tick). The wrappers are put
   on the callbacks the systems hand to Drake (output-port calcs, periodic / per-step events):
@@ -68,6 +68,7 @@ import numpy as np
 
 from drake_safety.core.danger import TABLE1, danger_index
 from drake_safety.core.spheres import SphereSet, find_critical_points, find_critical_points_numpy
+from drake_safety.diagram import HumanBodiesOf, ReplannerOf, SafetyPlannerOf, WorldPlant
 from drake_safety.planning.task_plan import TaskTrajectory
 
 #: The depth-camera scenarios of the ``camera`` section.
@@ -165,12 +166,6 @@ def _jsonable(x):
     if isinstance(x, float) and not math.isfinite(x):
         return None  # strict JSON has no NaN / inf
     return x
-
-
-def _station(diagram):
-    """The MakeSafetyDiagram diagram inside a diagram built around it (or itself)."""
-    return diagram.GetSubsystemByName("station") if diagram.HasSubsystemNamed("station") \
-        else diagram
 
 
 # ------------------------------------------------------------------- safety tick timing
@@ -290,12 +285,22 @@ def _timed_declarations(classes, timer: _TickTimer):
                 delattr(cls, name)
 
 
+def _leaf_systems(diagram) -> list:
+    """Every leaf system of a diagram, through its nested diagrams (station, controller)."""
+    from pydrake.systems.framework import Diagram
+
+    leaves = []
+    for system in diagram.GetSystems():
+        leaves += _leaf_systems(system) if isinstance(system, Diagram) else [system]
+    return leaves
+
+
 def _python_system_classes(diagram) -> list[type]:
     """The Python-defined LeafSystem classes of a diagram (not pydrake's own)."""
     from pydrake.systems.framework import LeafSystem
 
     classes = []
-    for system in diagram.GetSystems():
+    for system in _leaf_systems(diagram):
         cls = type(system)
         if (isinstance(system, LeafSystem) and not cls.__module__.startswith("pydrake")
                 and cls not in classes):
@@ -318,29 +323,30 @@ def _bench_safety_tick(name: str, duration: float) -> dict:
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput
 
-    from drake_safety.diagram import MakeSafetyDiagram
+    from drake_safety.diagram import MakeSafetySimulation
     from drake_safety.run import LOGGED_PORTS
     from drake_safety.scenario import LoadScenario
 
     scenario = LoadScenario(name)
     dt = scenario.simulation.control_period
     timer = _TickTimer(dt)
-    classes = _python_system_classes(MakeSafetyDiagram(scenario))  # a probe, discarded
+    classes = _python_system_classes(MakeSafetySimulation(scenario))  # a probe, discarded
     with _timed_declarations(classes, timer):
-        station = MakeSafetyDiagram(scenario)
+        station = MakeSafetySimulation(scenario)
     builder = DiagramBuilder()
     builder.AddSystem(station)
-    station.set_name("station")
+    station.set_name("simulation")
     for port in LOGGED_PORTS:  # as SimulateScenario logs them
         if station.HasOutputPort(port):
             LogVectorOutput(station.GetOutputPort(port), builder, dt)
     # The mode, to tell nominal from evasive ticks (a C++ port: adds no Python work).
     mode_logger = LogVectorOutput(station.GetOutputPort("mode"), builder, dt)
     diagram = builder.Build()
-    present = [s for s in SAFETY_SYSTEMS if station.HasSubsystemNamed(s)]
+    leaves = {system.get_name(): system for system in _leaf_systems(station)}
+    present = [s for s in SAFETY_SYSTEMS if s in leaves]
     counted = {}
     for s in present:
-        objs = _evaluation_objects(station.GetSubsystemByName(s))
+        objs = _evaluation_objects(leaves[s])
         counted[s] = sum(timer.count_evaluations(s, o) for o in objs)
 
     simulator = Simulator(diagram)
@@ -436,7 +442,7 @@ def _fallback_safety_tick(scenario, duration, station, wall) -> dict:
     from drake_safety.danger_evaluation import DangerEvaluation
     from drake_safety.world import ArmInstance
 
-    plant = station.GetSubsystemByName("plant")
+    plant = WorldPlant(station)
     arm = ArmInstance(plant, scenario.robot)
     evaluation = DangerEvaluation(plant, LoadRobotSpheres(scenario.robot.spheres_url),
                                   scenario.safety.danger_params(),
@@ -471,11 +477,11 @@ def _fallback_safety_tick(scenario, duration, station, wall) -> dict:
 
 
 def _pid_gains(station, scenario):
-    if station.HasSubsystemNamed("pid"):
-        pid = station.GetSubsystemByName("pid")
-        if hasattr(pid, "get_Kp_vector"):
-            return pid.get_Kp_vector(), pid.get_Ki_vector(), pid.get_Kd_vector()
-    from drake_safety.diagram import AutoPidGains, ControllerPlant
+    from drake_safety.diagram import AutoPidGains, ControllerOf, ControllerPlant
+
+    pid = ControllerOf(station).GetSubsystemByName("pid")
+    if hasattr(pid, "get_Kp_vector"):
+        return pid.get_Kp_vector(), pid.get_Ki_vector(), pid.get_Kd_vector()
 
     return AutoPidGains(ControllerPlant(station), scenario)
 
@@ -541,7 +547,7 @@ def _bench_closed_loop(name: str, duration: float, pairs: int) -> dict:
         calls.append(time.perf_counter() - t0)
         walls.append(float(result.summary["wall_time_s"]))
         if gains is None:
-            gains = _pid_gains(_station(result.diagram), scenario)
+            gains = _pid_gains(result.diagram, scenario)
         bare, parts = _bare_loop(scenario, gains, duration)
         bares.append(bare)
     ratios = [w / b for w, b in zip(walls, bares, strict=True)]
@@ -846,12 +852,12 @@ _STARTUP_SCRIPT = r"""
 import json, time
 t0 = time.perf_counter()
 import drake_safety.cli, drake_safety.cli_run
-from drake_safety.diagram import MakeSafetyDiagram
+from drake_safety.diagram import MakeSafetySimulation
 from drake_safety.scenario import LoadScenario
 from pydrake.systems.analysis import Simulator
 t1 = time.perf_counter()
 scenario = LoadScenario("crs_fig7")
-diagram = MakeSafetyDiagram(scenario)
+diagram = MakeSafetySimulation(scenario)
 t2 = time.perf_counter()
 simulator = Simulator(diagram)
 simulator.Initialize()
@@ -887,7 +893,7 @@ def _bench_startup(settings: _Settings) -> dict:
     return {
         "scenario": "crs_fig7", "cold_s": runs[0]["total_s"], "warm_s": runs[-1]["total_s"],
         "cold": runs[0], "warm": runs[-1],
-        "what": "python -c: import, LoadScenario + MakeSafetyDiagram, Simulator + Initialize + "
+        "what": "python -c: import, LoadScenario + MakeSafetySimulation, Simulator + Initialize + "
                 "AdvanceTo(one control period); timed by the parent around subprocess.run. "
                 + ("Quick: two runs with the package's own JIT caches." if settings.quick else
                    "Cold = first run with an empty NUMBA_CACHE_DIR (JIT caches cold; OS file "
@@ -963,14 +969,14 @@ def _bench_safety_step(settings: _Settings) -> dict:
     and the danger evaluation at the same state for scale. Medians of many calls, back to
     back in one process: the ratio is the result."""
     from drake_safety.bodies.fixed_bodies import FixedBodies
-    from drake_safety.diagram import MakeSafetyDiagram
+    from drake_safety.diagram import MakeSafetySimulation
     from drake_safety.safety_step import SafetyStep
     from drake_safety.scenario import LoadScenario
 
-    diagram = MakeSafetyDiagram(LoadScenario("crs_two_people"))
-    planner = diagram.GetSubsystemByName("safety_planner")
+    diagram = MakeSafetySimulation(LoadScenario("crs_two_people"))
+    planner = SafetyPlannerOf(diagram)
     evaluation, step = planner.evaluation, planner.safety_step
-    obstacles = diagram.GetSubsystemByName("human_bodies").true_spheres_at(2.5)
+    obstacles = HumanBodiesOf(diagram).true_spheres_at(2.5)
     q = np.array([0.0, 0.9, 0.6, 0.0, 0.45, 0.0])
     v = np.array([0.1, -0.2, 0.3, 0.0, 0.1, 0.0])
     report, M = evaluation.evaluate(q, v, obstacles, 2.5, with_mass_matrix=True)
@@ -999,7 +1005,7 @@ def _bench_replanning(settings: _Settings) -> dict:
     none: the person is still there), so ``success_on_solvable`` compares the planners."""
     from pydrake.systems.analysis import Simulator
 
-    from drake_safety.diagram import MakeSafetyDiagram
+    from drake_safety.diagram import MakeSafetySimulation
     from drake_safety.planning.problem import PlanStatus
     from drake_safety.planning.registry import PLANNERS
     from drake_safety.scenario import LoadScenario
@@ -1007,10 +1013,10 @@ def _bench_replanning(settings: _Settings) -> dict:
     out = {"seeds": settings.replan_seeds, "by_scenario": {}}  # per planner: see below
     for name in settings.replan_scenarios:
         scenario = LoadScenario(name)
-        diagram = MakeSafetyDiagram(scenario)
+        diagram = MakeSafetySimulation(scenario)
         simulator = Simulator(diagram)
         simulator.AdvanceTo(scenario.simulation.duration_s)
-        replanner = diagram.GetSubsystemByName("replanner")
+        replanner = ReplannerOf(diagram)
         records = replanner.records(replanner.GetMyContextFromRoot(simulator.get_context()))
         # the requests from rest (a shortcut asked while a plan ran starts moving: trajopt
         # plans from rest only)
@@ -1148,7 +1154,7 @@ def _simulated_tick_us(diagram, duration: float) -> float:
 
 
 def _bench_floor(settings: _Settings) -> dict:
-    from drake_safety.diagram import MakeSafetyDiagram
+    from drake_safety.diagram import MakeSafetySimulation
     from drake_safety.run import LOGGED_PORTS
     from drake_safety.scenario import LoadScenario
 
@@ -1157,13 +1163,13 @@ def _bench_floor(settings: _Settings) -> dict:
     out["empty_topology_tick_us"] = _empty_python_systems_tick_us(
         "topology", settings.floor_duration)
     scenario = LoadScenario(PRIMARY)
-    station = MakeSafetyDiagram(scenario)
+    station = MakeSafetySimulation(scenario)
     out["loggers_tick_us"] = _loggers_tick_us(
         [station.GetOutputPort(p).size() for p in LOGGED_PORTS], settings.floor_duration)
     context = station.CreateDefaultContext()
     context.SetTime(2.0)  # both people near the arm
     obstacles = station.GetOutputPort("true_spheres").Eval(context)
-    evaluation = station.GetSubsystemByName("safety_planner").evaluation
+    evaluation = SafetyPlannerOf(station).evaluation
     q = np.array(scenario.robot.initial_q, float)
     v = np.full(q.shape, 0.3)
     plant, plant_context = evaluation.plant, evaluation._context  # noqa: SLF001
@@ -1180,11 +1186,11 @@ def _bench_floor(settings: _Settings) -> dict:
         "drake_calls_tight_loop_us": _median_time(drake_calls, samples) * 1e6,
         "kernel_call_us": _kernel_call_us(evaluation, q, v, obstacles, samples)}
     planar = LoadScenario("planar_clear")
-    station = MakeSafetyDiagram(planar)
+    station = MakeSafetySimulation(planar)
     context = station.CreateDefaultContext()
     context.SetTime(1.5)
     obstacles = station.GetOutputPort("true_spheres").Eval(context)
-    evaluation = station.GetSubsystemByName("safety_planner").evaluation
+    evaluation = SafetyPlannerOf(station).evaluation
     q = np.array(planar.robot.initial_q, float)
     out["evaluation_planar"] = {
         "scenario": "planar_clear", "obstacle_spheres": len(obstacles),

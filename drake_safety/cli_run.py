@@ -47,10 +47,10 @@ def _cmd_run(args) -> int:
 
 
 def _cmd_diagram(args) -> int:
-    from drake_safety.diagram import MakeSafetyDiagram
+    from drake_safety.diagram import MakeSafetySimulation
 
     scenario = _load(args)
-    diagram = MakeSafetyDiagram(scenario)
+    diagram = MakeSafetySimulation(scenario)
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     dot = out.with_suffix(".dot")

@@ -111,7 +111,7 @@ class HarmWorld:
         builder = DiagramBuilder()
         plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step)
         self.arm = AddWorld(plant, robot_url, list(directives), model_name)
-        plant.Finalize()  # the default collision filters, as in MakeSafetyDiagram's world
+        plant.Finalize()  # the default collision filters, as in MakeSafetySimulation's world
         self.plant, self._scene_graph = plant, scene_graph
         self._diagram = builder.Build()
         self._root = self._diagram.CreateDefaultContext()

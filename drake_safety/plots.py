@@ -8,7 +8,7 @@ import pathlib
 import numpy as np
 
 from drake_safety.bodies.body_regions import region_name
-from drake_safety.diagram import JointLimits
+from drake_safety.diagram import JointLimits, WorldPlant
 from drake_safety.harm import JointNames
 from drake_safety.planning.mode_machine import Mode
 from drake_safety.systems.safety_planner import STATUS_FIELDS
@@ -64,7 +64,7 @@ def WriteRunPlots(result, out_dir) -> list[pathlib.Path]:
         paths.append(out / name)
 
     fig, axes = plt.subplots(n, 1, figsize=(8, 2.2 * n), sharex=True)
-    plant = result.diagram.GetSubsystemByName("station").GetSubsystemByName("plant")
+    plant = WorldPlant(result.diagram)
     lower, upper, _, _ = JointLimits(plant)  # harm.py's limits: finite defaults
     joint_names = JointNames(plant)
     impacts = result.summary.get("joint_limit_impacts", [])

@@ -1,6 +1,6 @@
 """Simulate a scenario and write what a run produces.
 
-``SimulateScenario`` builds ``MakeSafetyDiagram`` with loggers on its exported ports, simulates
+``SimulateScenario`` builds ``MakeSafetySimulation`` with loggers on its exported ports, simulates
 it and returns a ``RunResult`` (the summary and the logs). ``WriteRunOutputs`` writes into one
 folder:
 
@@ -31,7 +31,15 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import LogVectorOutput
 
 from drake_safety.clearance import GroundTruth
-from drake_safety.diagram import JointLimits, MakeSafetyDiagram
+from drake_safety.diagram import (
+    HumanBodiesOf,
+    JointLimits,
+    MakeSafetySimulation,
+    PerceptionOf,
+    ReplannerOf,
+    SafetyPlannerOf,
+    WorldPlant,
+)
 from drake_safety.harm import HARMLESS_IMPACT_SPEED_RAD_S, Harm, JudgeHarm
 from drake_safety.perception.evaluation import PerceivedDistanceExcess
 from drake_safety.planning.mode_machine import Mode
@@ -170,8 +178,8 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
         realtime_rate: 0 runs as fast as possible; 1 paces the simulation to the wall clock.
     """
     builder = DiagramBuilder()
-    station = builder.AddSystem(MakeSafetyDiagram(scenario, meshcat))
-    station.set_name("station")
+    station = builder.AddSystem(MakeSafetySimulation(scenario, meshcat))
+    station.set_name("simulation")
     dt = scenario.simulation.control_period
     loggers = {}
     for name in LOGGED_PORTS:
@@ -204,15 +212,15 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
         log["t"] = data.sample_times().copy()
         log[name] = data.data().T.copy()
     SplitLogs(station, log)
-    plant = station.GetSubsystemByName("plant")
+    plant = WorldPlant(station)
     truth = GroundTruthOf(station, scenario)
     log["true_distances"] = truth.distances(log["t"], log["measured_state"])
     log["human_positions"] = truth.positions(log["t"])
     log["ee_position"] = ToolPositions(station, scenario, log["measured_state"])
-    harm = JudgeHarm(scenario, station.GetSubsystemByName("safety_planner").evaluation.spheres,
+    harm = JudgeHarm(scenario, SafetyPlannerOf(station).evaluation.spheres,
                      log)
     log.update(harm.signals())
-    replanner = station.GetSubsystemByName("replanner")
+    replanner = ReplannerOf(station)
     records = replanner.records(replanner.GetMyContextFromRoot(context))
     frames, frame_counts = _camera_frames(station, context)
     excess = None
@@ -228,7 +236,7 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
 
 def SplitLogs(station, log: dict) -> None:
     """Replaces the wide logged ports by the signals of LOGGED_SIGNALS (in place)."""
-    planner = station.GetSubsystemByName("safety_planner")
+    planner = SafetyPlannerOf(station)
     parts = planner.split_state(log.pop("planner_state"))
     for name in ("commanded_state", "virtual_forces", "mode", "status", "planned_state",
                  "commanded_acceleration"):
@@ -273,11 +281,11 @@ class RealTimeWatch:
 
 
 def GroundTruthOf(station, scenario: Scenario) -> GroundTruth:
-    """The post-run judge (clearance.py) of a ``MakeSafetyDiagram`` station."""
-    plant = station.GetSubsystemByName("plant")
-    spheres = station.GetSubsystemByName("safety_planner").evaluation.spheres
+    """The post-run judge (clearance.py) of a ``MakeSafetySimulation`` station."""
+    plant = WorldPlant(station)
+    spheres = SafetyPlannerOf(station).evaluation.spheres
     return GroundTruth(plant, ArmInstance(plant, scenario.robot), spheres,
-                       station.GetSubsystemByName("human_bodies"))
+                       HumanBodiesOf(station))
 
 
 def ToolFrame(plant, scenario: Scenario, spheres_body_names):
@@ -293,8 +301,8 @@ def ToolFrame(plant, scenario: Scenario, spheres_body_names):
 def ToolPositions(station, scenario: Scenario, measured_state) -> np.ndarray:
     """(T, 3) world position of the tool frame's origin at every logged state (after the run,
     from the world plant's kinematics: ground truth, not the controller's model)."""
-    plant = station.GetSubsystemByName("plant")
-    spheres = station.GetSubsystemByName("safety_planner").evaluation.spheres
+    plant = WorldPlant(station)
+    spheres = SafetyPlannerOf(station).evaluation.spheres
     frame = ToolFrame(plant, scenario, spheres.body_names)
     context = plant.CreateDefaultContext()
     nq = plant.num_positions()
@@ -356,7 +364,7 @@ def _finite_or_none(x):
 def _camera_frames(station, context) -> tuple[tuple, dict | None]:
     """The camera's frame records and frame counts (``CameraPerception.frame_log`` and
     ``frame_counts``); ((), None) for truth perception."""
-    perception = station.GetSubsystemByName("perception")
+    perception = PerceptionOf(station)
     if not hasattr(perception, "frame_log"):
         return (), None
     own = perception.GetMyContextFromRoot(context)
@@ -375,7 +383,7 @@ def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: 
     ``perceived_excess`` a camera run's ``PerceivedDistanceExcess`` (as a dict)."""
     from drake_safety.bodies.body_regions import region_name
 
-    names = list(station.GetSubsystemByName("human_bodies").body_names)
+    names = list(HumanBodiesOf(station).body_names)
     n = plant.num_positions()
     x = log["measured_state"]
     q, v = x[:, :n], x[:, n:]
@@ -396,7 +404,7 @@ def Summarize(scenario: Scenario, log: dict, plant, wall_time: float, duration: 
     worst_region = int(round(log["obstacle_region"][k_worst, worst_obstacle]))
     if harm is None:
         harm = JudgeHarm(scenario,
-                         station.GetSubsystemByName("safety_planner").evaluation.spheres, log)
+                         SafetyPlannerOf(station).evaluation.spheres, log)
     harmed = harm.summary(person_contact=bool(has_humans and min_dist <= 0.0))
 
     def final(field):  # one status field at the end of the run (SafetyPlanner.STATUS_FIELDS)

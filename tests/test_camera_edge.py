@@ -16,6 +16,7 @@ import pytest
 
 from drake_safety.clearance import GroundTruth
 from drake_safety.core.spheres import SphereSet
+from drake_safety.diagram import HumanBodiesOf, SafetyPlannerOf, WorldPlant
 from drake_safety.perception.evaluation import PerceivedDistanceExcess
 from drake_safety.perception.tracker import Detection, PersonTracker, TrackerState
 from drake_safety.run import SimulateScenario
@@ -41,7 +42,7 @@ def edge_runs():
 
 
 def _excess(scenario, result):
-    return PerceivedDistanceExcess(scenario, result.diagram.GetSubsystemByName("station"),
+    return PerceivedDistanceExcess(scenario, result.diagram,
                                    result.perception_frames)
 
 
@@ -80,10 +81,10 @@ def _frame(template, stamp, q, spheres, used=True):
 
 def test_perceived_distance_excess_of_frames_built_by_hand(edge_runs):
     scenario, result = edge_runs["no_cover"]
-    station = result.diagram.GetSubsystemByName("station")
-    humans = station.GetSubsystemByName("human_bodies")
-    plant = station.GetSubsystemByName("plant")
-    robot = station.GetSubsystemByName("safety_planner").evaluation.spheres
+    station = result.diagram
+    humans = HumanBodiesOf(station)
+    plant = WorldPlant(station)
+    robot = SafetyPlannerOf(station).evaluation.spheres
     judge = GroundTruth(plant, ArmInstance(plant, scenario.robot), robot, humans)
     log = result.log
     nq = plant.num_positions()

@@ -1,6 +1,6 @@
 """The CRS scenarios seen by the depth camera: no collision, measured conservativeness, faults.
 
-Whole diagrams (MakeSafetyDiagram with perception.kind camera: VTK cameras, CameraPerception,
+Whole diagrams (MakeSafetySimulation with perception.kind camera: VTK cameras, CameraPerception,
 the safety planner, the PID), run by ``run.SimulateScenario``; its RunResult carries the
 camera's frame log and summary.json's frame counts and fault intervals.
 """
@@ -26,7 +26,7 @@ FIG7 = "diagrams/crs_fig7_camera.yaml"
 def _simulate(scenario, duration=None):
     """(log, station, frame log, summary's perception_frames) of a headless run."""
     r = SimulateScenario(scenario, duration=duration)
-    station = r.diagram.GetSubsystemByName("station")
+    station = r.diagram
     _simulate.summary = r.summary
     return r.log, station, r.perception_frames, r.summary["perception_frames"]
 

@@ -15,7 +15,7 @@ from drake_safety.bodies.robot_spheres import LoadRobotSpheres
 from drake_safety.core.danger import TABLE1
 from drake_safety.core.spheres import SphereSet
 from drake_safety.danger_evaluation import DangerEvaluation
-from drake_safety.diagram import MakeSafetyDiagram
+from drake_safety.diagram import ControllerOf, MakeSafetySimulation, SafetyPlannerOf
 from drake_safety.resources import AddDrakeSafetyPackage
 from drake_safety.scenario import LoadScenario
 from drake_safety.systems.danger_evaluator import DangerEvaluator
@@ -47,17 +47,17 @@ def spheres():
 
 @pytest.fixture(scope="module")
 def station():
-    return MakeSafetyDiagram(LoadScenario("planar_pass"))
+    return MakeSafetySimulation(LoadScenario("planar_pass"))
 
 
 def _limit(station, feedback, feedforward):
     """torque_sum (Adder) then effort_limiter (Saturation) of the diagram, in isolation."""
-    adder = station.GetSubsystemByName("torque_sum")
+    adder = ControllerOf(station).GetSubsystemByName("torque_sum")
     context = adder.CreateDefaultContext()
     adder.get_input_port(0).FixValue(context, np.asarray(feedback, float))
     adder.get_input_port(1).FixValue(context, np.asarray(feedforward, float))
     total = np.array(adder.get_output_port().Eval(context))
-    saturation = station.GetSubsystemByName("effort_limiter")
+    saturation = ControllerOf(station).GetSubsystemByName("effort_limiter")
     context = saturation.CreateDefaultContext()
     saturation.get_input_port().FixValue(context, total)
     return np.array(saturation.get_output_port().Eval(context))
@@ -73,7 +73,7 @@ def test_efforts_are_summed_and_clamped_to_the_models_limits(station):
 
 def _feedforward(station, q, v=(0.0, 0.0, 0.0), a=(0.0, 0.0, 0.0)):
     """The station's feedforward torque at state (q, v) and commanded acceleration a."""
-    feedforward = station.GetSubsystemByName("feedforward")
+    feedforward = ControllerOf(station).GetSubsystemByName("feedforward")
     context = feedforward.CreateDefaultContext()
     feedforward.get_input_port_estimated_state().FixValue(context, np.r_[q, v])
     feedforward.get_input_port_desired_acceleration().FixValue(context, np.asarray(a, float))
@@ -105,9 +105,9 @@ def test_the_feedforward_is_the_inverse_dynamics_at_the_commanded_acceleration(s
 
 
 def test_without_acceleration_feedforward_it_is_gravity_compensation_alone():
-    diagram = MakeSafetyDiagram(LoadScenario(
+    diagram = MakeSafetySimulation(LoadScenario(
         "planar_pass", overrides=["controller.acceleration_feedforward=false"]))
-    feedforward = diagram.GetSubsystemByName("feedforward")
+    feedforward = ControllerOf(diagram).GetSubsystemByName("feedforward")
     assert feedforward.num_input_ports() == 1  # no desired acceleration: gravity mode
     context = feedforward.CreateDefaultContext()
     feedforward.get_input_port_estimated_state().FixValue(context, np.r_[np.zeros(3),
@@ -255,9 +255,9 @@ def test_the_split_planner_state_gives_each_export_its_slice():
     44-46)."""
     from drake_safety.systems.safety_planner import STATUS_FIELDS, SafetyPlanner
 
-    diagram = MakeSafetyDiagram(LoadScenario("planar_pass"))
+    diagram = MakeSafetySimulation(LoadScenario("planar_pass"))
     context = diagram.CreateDefaultContext()
-    safety = diagram.GetSubsystemByName("safety_planner")
+    safety = SafetyPlannerOf(diagram)
     assert len(STATUS_FIELDS) == 20
     assert SafetyPlanner.state_layout(3, 1) == (6, 3, 1, 20, 6, 4, 4, 3)
     x = np.arange(47, dtype=float) * 0.1  # a made-up planner state
@@ -271,10 +271,10 @@ def test_the_split_planner_state_gives_each_export_its_slice():
     for port, value in expected.items():
         np.testing.assert_array_equal(diagram.GetOutputPort(port).Eval(context), value,
                                       err_msg=port)
-    pid = diagram.GetSubsystemByName("pid")
+    pid = ControllerOf(diagram).GetSubsystemByName("pid")
     np.testing.assert_array_equal(
         pid.get_input_port_desired_state().Eval(pid.GetMyContextFromRoot(context)), x[:6])
-    feedforward = diagram.GetSubsystemByName("feedforward")
+    feedforward = ControllerOf(diagram).GetSubsystemByName("feedforward")
     np.testing.assert_array_equal(feedforward.get_input_port_desired_acceleration().Eval(
         feedforward.GetMyContextFromRoot(context)), x[44:47])
     parts = safety.split_state(x)

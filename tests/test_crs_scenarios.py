@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from conftest import assert_reproduces_reference
 
-from drake_safety.diagram import ControllerPlant
+from drake_safety.diagram import ControllerPlant, HumanBodiesOf, SafetyPlannerOf, WorldPlant
 from drake_safety.planning.mode_machine import Mode
 from drake_safety.scenario import LoadScenario
 
@@ -98,10 +98,10 @@ def test_singularity_finite_everywhere(runs):
     near = (np.abs(q[:, 2]) < 0.05) & (np.abs(q[:, 4]) < 0.05)
     assert (near & (mode == Mode.EVASIVE)).any()
     # Effective inertias and forces stay finite at the singular configuration itself.
-    station = r.diagram.GetSubsystemByName("station")
-    evaluation = station.GetSubsystemByName("safety_planner").evaluation
+    station = r.diagram
+    evaluation = SafetyPlannerOf(station).evaluation
     k = int(np.argmax(near & (mode == Mode.EVASIVE)))
-    humans = station.GetSubsystemByName("human_bodies")
+    humans = HumanBodiesOf(station)
     report = evaluation.evaluate(q[k], log["measured_state"][k, 6:],
                                  humans.true_spheres_at(float(log["t"][k])))
     assert len(report) and np.isfinite(report.effective_mass).all()
@@ -125,8 +125,8 @@ def test_walkby_completes_the_task(runs):
 
 def test_crs_diagram_uses_the_controller_plant_for_control(runs):
     r = runs("crs_walkby")
-    station = r.diagram.GetSubsystemByName("station")
-    world = station.GetSubsystemByName("plant")
+    station = r.diagram
+    world = WorldPlant(station)
     controller = ControllerPlant(station)
     assert world.HasModelInstanceNamed("table") and not controller.HasModelInstanceNamed("table")
     assert controller.num_positions() == world.num_positions() == 6

@@ -1,5 +1,5 @@
 """Protect your own arm: a 7-joint chain the test writes, its spheres from the sphere tool, a
-person approaching, all through the same MakeSafetyDiagram (nothing CRS- or planar-specific)."""
+person approaching, all through the same MakeSafetySimulation (nothing CRS- or planar-specific)."""
 
 from __future__ import annotations
 

@@ -15,7 +15,7 @@ from pydrake.systems.framework import DiagramBuilder
 from drake_safety.bodies.fixed_bodies import FixedBodies, FixedBodiesOfWorld
 from drake_safety.core import clearance_kernels as ck
 from drake_safety.core.spheres import SphereSet
-from drake_safety.diagram import JointLimits, MakeSafetyDiagram
+from drake_safety.diagram import JointLimits, MakeSafetySimulation, SafetyPlannerOf
 from drake_safety.safety_step import ClearanceParams, SafetyStep, SelfSpherePairs
 from drake_safety.scenario import LoadScenario
 from drake_safety.world import AddWorld
@@ -33,7 +33,7 @@ def crs():
     plant.Finalize()
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
-    safety = MakeSafetyDiagram(scenario).GetSubsystemByName("safety_planner")
+    safety = SafetyPlannerOf(MakeSafetySimulation(scenario))
     return dict(plant=plant, scene_graph=scene_graph, arm=arm, diagram=diagram,
                 context=context, step=safety.safety_step, evaluation=safety.evaluation)
 

@@ -13,6 +13,7 @@ from conftest import assert_reproduces_reference
 
 from drake_safety.bodies.robot_spheres import LoadRobotSpheres
 from drake_safety.danger_evaluation import DangerEvaluation
+from drake_safety.diagram import HumanBodiesOf, SafetyPlannerOf, WorldPlant
 from drake_safety.planning.mode_machine import Mode
 from drake_safety.run import SUMMARY_KEYS, WriteRunOutputs
 from drake_safety.scenario import LoadScenario
@@ -85,8 +86,8 @@ def test_every_executed_plan_was_safe_against_what_it_was_planned_for(runs, name
 
     r = runs(name)
     sf = r.scenario.safety
-    station = r.diagram.GetSubsystemByName("station")
-    plant = station.GetSubsystemByName("safety_planner").evaluation.plant
+    station = r.diagram
+    plant = SafetyPlannerOf(station).evaluation.plant
     judge = DangerEvaluation(plant, LoadRobotSpheres(r.scenario.robot.spheres_url),
                              sf.danger_params(), sf.effective_mass_cap_kg)
     t, plan_id = r.log["t"], r.log["plan_id"][:, 0]
@@ -164,9 +165,9 @@ def test_blocked_settles_between_the_obstacles(runs):
     assert s["goal_unreachable"] and not s["goal_reached"]
     assert log["mode"][-1, 0] == Mode.HOLDING
     # Balanced in DI: the worst critical point of each obstacle has the same danger (eq 8).
-    station = r.diagram.GetSubsystemByName("station")
-    plant = station.GetSubsystemByName("plant")
-    humans = station.GetSubsystemByName("human_bodies")
+    station = r.diagram
+    plant = WorldPlant(station)
+    humans = HumanBodiesOf(station)
     scenario = r.scenario
     evaluation = DangerEvaluation(plant, LoadRobotSpheres(scenario.robot.spheres_url),
                                   scenario.safety.danger_params())
@@ -200,7 +201,7 @@ def test_control_path_is_finite_and_bounded(runs, name):
     log = r.log
     for key in ("commanded_state", "virtual_forces", "effort"):
         assert np.isfinite(log[key]).all(), key
-    plant = r.diagram.GetSubsystemByName("station").GetSubsystemByName("plant")
+    plant = WorldPlant(r.diagram)
     limits = plant.GetEffortUpperLimits()
     assert (np.abs(log["effort"]) <= limits + 1e-9).all()
     v_limit = plant.GetVelocityUpperLimits()

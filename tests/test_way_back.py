@@ -16,6 +16,7 @@ import pytest
 
 from drake_safety.bodies.robot_spheres import LoadRobotSpheres
 from drake_safety.danger_evaluation import DangerEvaluation
+from drake_safety.diagram import SafetyPlannerOf
 from drake_safety.planning.mode_machine import Mode
 from drake_safety.planning.problem import PlanStatus
 from drake_safety.scenario import LoadScenario
@@ -98,8 +99,7 @@ def test_every_executed_plan_was_safe_against_what_it_was_planned_for(run):
     time), every millisecond, by an independent evaluation against its request's obstacles
     moved on at their perceived velocity: DI below its limit, below DI_t."""
     sf = run.scenario.safety
-    plant = run.diagram.GetSubsystemByName("station").GetSubsystemByName(
-        "safety_planner").evaluation.plant
+    plant = SafetyPlannerOf(run.diagram).evaluation.plant
     judge = DangerEvaluation(plant, LoadRobotSpheres(run.scenario.robot.spheres_url),
                              sf.danger_params(), sf.effective_mass_cap_kg)
     adopted = _adoption_times(run)

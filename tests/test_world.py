@@ -7,7 +7,7 @@ import pytest
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import MultibodyPlant
 
-from drake_safety.diagram import ControllerPlant, MakeSafetyDiagram
+from drake_safety.diagram import ControllerPlant, MakeSafetySimulation, WorldPlant
 from drake_safety.scenario import LoadScenario, ScenarioError
 from drake_safety.world import AddWorld, MakeControllerPlant, RootBody, WorldError
 
@@ -56,8 +56,8 @@ def test_directives_weld_the_arm_and_the_controller_plant_follows(tmp_path):
         f"robot.model_url={url}", "robot.model_name=planar_3dof",
         "directives=[{add_weld: {parent: world, child: planar_3dof::base, "
         "X_PC: {translation: [0.5, 0.2, 0.3], rotation: !Rpy {deg: [0, 0, 90]}}}}]"])
-    diagram = MakeSafetyDiagram(scenario)
-    world = diagram.GetSubsystemByName("plant")
+    diagram = MakeSafetySimulation(scenario)
+    world = WorldPlant(diagram)
     controller = ControllerPlant(diagram)
     assert controller is not world
     assert controller.time_step() == 0.0 and world.time_step() > 0
@@ -80,8 +80,8 @@ def test_the_world_may_hold_more_than_the_controller_plant(tmp_path):
     scenario = LoadScenario("planar_pass", overrides=[
         f"directives=[{{add_model: {{name: box, file: \"file://{box}\"}}}}, "
         "{add_weld: {parent: world, child: box::box_link, X_PC: {translation: [2, 0, 0]}}}]"])
-    diagram = MakeSafetyDiagram(scenario)
-    world = diagram.GetSubsystemByName("plant")
+    diagram = MakeSafetySimulation(scenario)
+    world = WorldPlant(diagram)
     assert world.HasModelInstanceNamed("box")
     assert not ControllerPlant(diagram).HasModelInstanceNamed("box")
     # The controller's model carries the arm's mass only: the box does not change tau_g.
@@ -94,18 +94,18 @@ def test_a_free_body_in_the_world_is_refused(tmp_path):
     scenario = LoadScenario("planar_pass", overrides=[
         f"directives=[{{add_model: {{name: box, file: \"file://{box}\"}}}}]"])
     with pytest.raises(ScenarioError, match="only the arm may move.*box"):
-        MakeSafetyDiagram(scenario)
+        MakeSafetySimulation(scenario)
 
 
 def test_a_second_moving_arm_is_refused():
     with pytest.raises(ScenarioError, match="only the arm may move.*other"):
-        MakeSafetyDiagram(LoadScenario("planar_pass", overrides=[
+        MakeSafetySimulation(LoadScenario("planar_pass", overrides=[
             "directives=[{add_model: {name: other, file: " + PLANAR + "}}]"]))
 
 
 def test_bad_directives_name_the_field():
     with pytest.raises(ScenarioError, match="directives"):
-        MakeSafetyDiagram(LoadScenario("planar_pass", overrides=[
+        MakeSafetySimulation(LoadScenario("planar_pass", overrides=[
             "directives=[{add_weld: {parent: world, child: nope::base}}]"]))
 
 
@@ -116,9 +116,9 @@ def test_controller_model_mismatch_is_allowed_but_joints_must_agree(tmp_path):
     heavy.write_text(resolve_package_url(PLANAR).read_text()
                      .replace("<mass>1</mass>", "<mass>1.3</mass>"))
     assert heavy.read_text() != resolve_package_url(PLANAR).read_text()
-    diagram = MakeSafetyDiagram(LoadScenario("planar_pass", overrides=[
+    diagram = MakeSafetySimulation(LoadScenario("planar_pass", overrides=[
         f"robot.controller_model_url={heavy}"]))
-    world = diagram.GetSubsystemByName("plant")
+    world = WorldPlant(diagram)
     controller = ControllerPlant(diagram)
     masses = [sum(p.GetBodyByName(f"link{i}").default_mass() for i in (1, 2, 3))
               for p in (world, controller)]
@@ -166,5 +166,5 @@ def test_actuators_out_of_joint_order_are_refused(tmp_path):
 
 def test_a_package_url_without_a_file_names_the_field():
     with pytest.raises(ScenarioError, match="robot.model_url 'package://drake_safety/'"):
-        MakeSafetyDiagram(LoadScenario("planar_pass", overrides=[
+        MakeSafetySimulation(LoadScenario("planar_pass", overrides=[
             "robot.model_url=package://drake_safety/"]))

@@ -46,7 +46,7 @@ def _row(name, overrides, reach) -> dict:
     scenario = LoadScenario(name, overrides=overrides
                             + [f"perception.pipeline.border_reach_m={reach}"])
     r = SimulateScenario(scenario)
-    station = r.diagram.GetSubsystemByName("station")
+    station = r.diagram
     start = time.perf_counter()
     e = PerceivedDistanceExcess(scenario, station, r.perception_frames)
     excess_s = time.perf_counter() - start

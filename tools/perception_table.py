@@ -31,7 +31,7 @@ def _row(label, scenario) -> dict:
            "max_age_s": s["perception_frames"]["max_age_s"],
            "real_time_factor": s["real_time_factor"]}
     if r.perception_frames:
-        c = EvaluateConservativeness(scenario, r.diagram.GetSubsystemByName("station"),
+        c = EvaluateConservativeness(scenario, r.diagram,
                                      r.perception_frames, DEFAULT_MARGIN_M)
         row.update(covered=c.covered_fraction, excess_p95_m=c.distance_excess_p95_m,
                    velocity_error_median_m_s=c.velocity_error_median_m_s, report=c)

@@ -53,7 +53,7 @@ def row(name: str) -> dict:
 
     scenario = LoadScenario(name)
     result = SimulateScenario(scenario)
-    station = result.diagram.GetSubsystemByName("station")
+    station = result.diagram
     _, _, v_model, _ = JointLimits(ControllerPlant(station))
     v_limit = np.minimum(scenario.task.replan_speed_rad_s,
                          v_model * scenario.safety.velocity_limit_scale)

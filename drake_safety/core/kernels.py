@@ -22,7 +22,7 @@ Compilation. Numba compiles the kernels when this module is first imported, or l
 from its on-disk cache (``cache=True``): a cold compile takes ~2.7 s on the 2 shared cores
 of the development machine, a cached load ~0.15 s (plus ~0.2 s to import numba). Neither
 may happen inside a 1 kHz control tick, so call ``warm_up()`` before the first tick:
-``MakeSafetyDiagram`` calls it when it builds the systems. The cache lives in
+``MakeSafetyController`` calls it when it builds the systems. The cache lives in
 ``drake_safety/core/__pycache__`` (``*.nbi``, ``*.nbc``; ignored by git) when that directory
 is writable (an editable install), otherwise in numba's user-wide cache directory
 (``$XDG_CACHE_HOME/numba`` or ``~/.cache/numba``); ``NUMBA_CACHE_DIR``, when set, takes
@@ -493,7 +493,7 @@ def spheres_valid(p_WC, radii, v_WC):
 def warm_up() -> None:
     """Compile (or load from the cache) and run every kernel once on tiny inputs.
 
-    Call it before the first control tick; ``MakeSafetyDiagram`` does. Importing this module
+    Call it before the first control tick; ``MakeSafetyController`` does. Importing this module
     already compiles or loads the kernels; the calls here also run each of them once.
     """
     p = np.zeros((2, 3))

@@ -44,6 +44,7 @@ import dataclasses
 import numpy as np
 
 from drake_safety.core.spheres import SphereSet
+from drake_safety.diagram import HumanBodiesOf, SafetyPlannerOf, WorldPlant
 
 #: The issue's containment margin [m]: every true sphere in view lies inside the perceived
 #: spheres grown by this (the pipeline's radius_margin_m is 2 cm; a voxel is 10 cm).
@@ -184,7 +185,7 @@ def EvaluateConservativeness(scenario, station, frames,
 
     Args:
         scenario: the simulated scenario (its cameras).
-        station: its ``MakeSafetyDiagram`` diagram (the ``human_bodies``, ``plant`` and
+        station: its ``MakeSafetySimulation`` diagram (the ``human_bodies``, ``plant`` and
             ``safety_planner`` subsystems: the truth, the world's arm and its spheres).
         frames: ``CameraPerception.frame_log`` of the run.
         margin_m: the stated containment margin [m].
@@ -192,9 +193,9 @@ def EvaluateConservativeness(scenario, station, frames,
     from drake_safety.clearance import GroundTruth
     from drake_safety.world import ArmInstance
 
-    humans = station.GetSubsystemByName("human_bodies")
-    plant = station.GetSubsystemByName("plant")
-    robot = station.GetSubsystemByName("safety_planner").evaluation.spheres
+    humans = HumanBodiesOf(station)
+    plant = WorldPlant(station)
+    robot = SafetyPlannerOf(station).evaluation.spheres
     truth_judge = GroundTruth(plant, ArmInstance(plant, scenario.robot), robot, humans)
     renderer = _Renderer(scenario)
     person_ids = [i for i, is_person in enumerate(humans.obstacle_is_person) if is_person]
@@ -312,7 +313,7 @@ def PerceivedDistanceExcess(scenario, station, frames) -> DistanceExcess:
 
     Args:
         scenario: the simulated scenario (its ``safety.d_max``).
-        station: its ``MakeSafetyDiagram`` diagram (the ``human_bodies``, ``plant`` and
+        station: its ``MakeSafetySimulation`` diagram (the ``human_bodies``, ``plant`` and
             ``safety_planner`` subsystems: the truth, the world's arm and its spheres).
         frames: ``CameraPerception.frame_log`` of the run (``RunResult.perception_frames``).
     """
@@ -321,12 +322,12 @@ def PerceivedDistanceExcess(scenario, station, frames) -> DistanceExcess:
 
     d_max = float(scenario.safety.d_max)
     used = [f for f in frames if f.used and f.spheres is not None]
-    humans = station.GetSubsystemByName("human_bodies")
+    humans = HumanBodiesOf(station)
     person_ids = [i for i, is_person in enumerate(humans.obstacle_is_person) if is_person]
     if not used or not person_ids:
         return DistanceExcess(None, None, None, None, 0, d_max)
-    plant = station.GetSubsystemByName("plant")
-    robot = station.GetSubsystemByName("safety_planner").evaluation.spheres
+    plant = WorldPlant(station)
+    robot = SafetyPlannerOf(station).evaluation.spheres
     judge = GroundTruth(plant, ArmInstance(plant, scenario.robot), robot, humans)
     stamps = np.array([f.stamp for f in used])
     first = humans.true_spheres_at(float(stamps[0]))  # radii and ids do not change

@@ -81,10 +81,12 @@ STATUS_FIELDS = (
 )
 #: ``fault_kind`` bits: why this tick is a fault (0: it is not).
 FAULT_STALE_PERCEPTION, FAULT_INVALID_PERCEPTION, FAULT_INVALID_STATE = 1, 2, 4
+FAULT_ARM_STATUS = 8
 #: The ``fault_kind`` bits by name, for summaries.
 FAULT_KIND_NAMES = {FAULT_STALE_PERCEPTION: "stale perception",
                     FAULT_INVALID_PERCEPTION: "invalid perception",
-                    FAULT_INVALID_STATE: "invalid robot state or plan"}
+                    FAULT_INVALID_STATE: "invalid robot state or plan",
+                    FAULT_ARM_STATUS: "arm status stale or invalid"}
 _STATUS = {name: k for k, name in enumerate(STATUS_FIELDS)}
 #: An answered plan must start within this of the commanded configuration [rad] (the arm
 #: holds at rest while it waits: it moves far less) ...
@@ -181,7 +183,7 @@ class SafetyPlanner(LeafSystem):
         self._settled_speed = float(settled_speed)
         self._v_lower = -self._v_limit
         #: The bounded step of the safety trajectory and of a controlled stop (default: the
-        #: default clearance terms, no fixed body; MakeSafetyDiagram passes the scenario's).
+        #: default clearance terms, no fixed body; MakeSafetySimulation passes the scenario's).
         self._step = step if step is not None else SafetyStep(
             evaluation, forces, ClearanceParams(), FixedBodies.empty(), q_lower=self._q_lower,
             q_upper=self._q_upper, v_limit=self._v_limit, dt=self._dt)
@@ -204,6 +206,11 @@ class SafetyPlanner(LeafSystem):
             "obstacles", AbstractValue.Make(SphereSet.empty()))
         self.answer_input = self.DeclareAbstractInputPort(
             "answer", AbstractValue.Make(PlanAnswer(0, PlanStatus.OK)))
+        #: Optional: 1 while the arm's status is fresh and valid, 0 when its watchdog has
+        #: tripped (a real arm over LCM, hardware/lcm_systems.py): a fault, a controlled stop.
+        #: Left unconnected (a simulated arm), the status is always good.
+        self.arm_status_ok_input = self.DeclareVectorInputPort("arm_status_ok", 1)
+        self._arm_status_watched = None  # whether the port is connected (found on first use)
 
         self._x_index = self.DeclareDiscreteState(int(self._offsets[-1]))
         # One abstract state (Drake copies each abstract value on every update: one copy per
@@ -378,11 +385,12 @@ class SafetyPlanner(LeafSystem):
                    and scene_settled(now, self._settled_speed))
         return max(plan.end_time - t_switch, 0.0), direct, changed
 
-    def _fault_reasons(self, t, obstacles, reports) -> tuple[tuple[str, ...], int]:
+    def _fault_reasons(self, context, t, obstacles, reports) -> tuple[tuple[str, ...], int]:
         """(reasons, fault_kind bits): each report's problems (the measured one's cover a
         non-finite measured state and invalid obstacles; the others a non-finite plan), once
         each, and stale perception. A problem of the obstacle set is invalid perception;
-        any other report problem an invalid robot state or plan."""
+        any other report problem an invalid robot state or plan; and, where the arm's status
+        is watched (``arm_status_ok``), a tripped watchdog."""
         reasons, kind = [], 0
         perceived = obstacles._problems  # noqa: SLF001 - computed once per set
         for r in reports:
@@ -395,6 +403,9 @@ class SafetyPlanner(LeafSystem):
         if t - obstacles.stamp > self._stale_timeout + 1e-9:
             reasons.append(f"perception is stale ({t - obstacles.stamp:.3f} s old)")
             kind |= FAULT_STALE_PERCEPTION
+        if self._arm_status_watched and not self.arm_status_ok_input.Eval(context)[0] > 0.5:
+            reasons.append("the arm's status is stale or invalid")
+            kind |= FAULT_ARM_STATUS
         return tuple(reasons), kind
 
     @property
@@ -449,7 +460,10 @@ class SafetyPlanner(LeafSystem):
         else:
             WriteDangerSummary(None, x[o[6]:o[7]])
             commanded, M = evaluate(q_c, v_c, obstacles, t, with_mass_matrix=True)
-        reasons, fault_kind = self._fault_reasons(t, obstacles, (measured, planned, commanded))
+        if self._arm_status_watched is None:  # connections never change once built
+            self._arm_status_watched = self.arm_status_ok_input.HasValue(context)
+        reasons, fault_kind = self._fault_reasons(context, t, obstacles,
+                                                  (measured, planned, commanded))
         di_m = measured.max_di
         force = self._no_forces
         stepped = False  # whether the safety step (evasion or stop) moved the command
