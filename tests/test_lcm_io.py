@@ -17,10 +17,16 @@ from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
-from pydrake.systems.primitives import ConstantValueSource
+from pydrake.systems.primitives import ConstantValueSource, ConstantVectorSource
+from pydrake.systems.sensors import ImageDepth32F
 
 from drake_safety.core.spheres import SphereSet
 from drake_safety.hardware.lcm_systems import (
+    AddArmLcmController,
+    AddArmLcmStation,
+    AddDepthImageLcmController,
+    AddDepthImageLcmStation,
+    ArmStatusWatchdog,
     LcmToSpheres,
     SpheresToLcm,
 )
@@ -288,3 +294,264 @@ def test_malformed_bytes_on_the_channel_give_a_fault_in_a_simulation():
     assert len(out) == 0 and out.stamp == NO_SAMPLE_STAMP
     assert _eval(from_lcm.GetOutputPort("fault"), context)[0] == 1
     assert "x is NaN" in _eval(from_lcm.GetOutputPort("error"), context)
+
+
+# --- arm status and command ---------------------------------------------------------------
+
+N = 6  # not the iiwa's 7: nothing may assume it
+Q = np.array([0.1, -0.2, 0.3, -0.4, 0.5, -0.6])
+V = np.array([1.0, 2.0, -3.0, 4.0, -5.0, 6.0])
+TAU_MEASURED = np.array([0.5, 0.25, 0.0, -1.0, 2.0, 3.5])
+Q_DESIRED = np.array([1.0, 1.1, 1.2, 1.3, 1.4, 1.5])
+TAU_DESIRED = np.array([-2.0, -1.0, 0.0, 1.0, 2.0, 3.0])
+
+
+def _arm_link(control_mode="position_and_torque", watchdog=None):
+    """Station and controller halves of a 6-joint arm in one diagram over one memq LCM;
+    the station's measured state and the controller's desired state are constants."""
+    lcm = DrakeLcm("memq://")
+    builder = DiagramBuilder()
+    bus = builder.AddSystem(LcmInterfaceSystem(lcm))
+    station = AddArmLcmStation(builder, bus, N, command_channel="CMD", status_channel="STATUS",
+                               status_period=0.005, control_mode=control_mode)
+    controller = AddArmLcmController(builder, bus, N, status_channel="STATUS",
+                                     command_channel="CMD", control_period=0.001,
+                                     control_mode=control_mode)
+
+    def const(value, port):
+        builder.Connect(builder.AddSystem(ConstantVectorSource(value)).get_output_port(), port)
+
+    const(Q, station["position_measured"])
+    const(V, station["velocity_estimated"])
+    const(TAU_MEASURED, station["torque_measured"])
+    if "desired_state" in controller:
+        const(np.concatenate([Q_DESIRED, np.full(N, 99.0)]), controller["desired_state"])
+    if "torque" in controller:
+        const(TAU_DESIRED, controller["torque"])
+    if watchdog is not None:
+        builder.AddSystem(watchdog)
+        builder.Connect(controller["status_message"], watchdog.GetInputPort("status"))
+    return lcm, builder.Build(), station, controller
+
+
+def test_arm_status_and_command_round_trip_for_six_joints():
+    watchdog = ArmStatusWatchdog(N, period=0.001, max_age_s=0.012, first_message_timeout_s=0.1,
+                                 channel="STATUS")
+    lcm, diagram, station, controller = _arm_link(watchdog=watchdog)
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    simulator.Initialize()
+    # before any status: zeros; before any command: the station holds the measured position
+    np.testing.assert_array_equal(_eval(controller["state_estimated"], context), np.zeros(2 * N))
+    np.testing.assert_array_equal(_eval(station["position_commanded"], context), Q)
+    np.testing.assert_array_equal(_eval(station["torque_commanded"], context), np.zeros(N))
+    simulator.AdvanceTo(0.0205)
+    np.testing.assert_array_equal(_eval(controller["state_estimated"], context),
+                                  np.concatenate([Q, V]))
+    np.testing.assert_array_equal(_eval(controller["torque_measured"], context), TAU_MEASURED)
+    assert _eval(controller["time_measured"], context)[0] == pytest.approx(0.02)
+    # the command's position is q_d (v_d dropped), its torque the torque input
+    np.testing.assert_array_equal(_eval(station["position_commanded"], context), Q_DESIRED)
+    np.testing.assert_array_equal(_eval(station["torque_commanded"], context), TAU_DESIRED)
+    status = _eval(controller["status_message"], context)
+    assert status.num_joints == N and status.utime == 20000
+    np.testing.assert_array_equal(status.joint_position_commanded, Q_DESIRED)
+    np.testing.assert_array_equal(status.joint_torque_commanded, TAU_DESIRED)
+    assert _eval(watchdog.GetOutputPort("ok"), context)[0] == 1
+    assert watchdog.problems(watchdog.GetMyContextFromRoot(context)) == []
+
+
+@pytest.mark.parametrize("mode", ["position_only", "torque_only"])
+def test_arm_control_modes(mode):
+    lcm, diagram, station, controller = _arm_link(control_mode=mode)
+    assert ("desired_state" in controller) == (mode == "position_only")
+    assert ("torque" in controller) == (mode == "torque_only")
+    assert ("position_commanded" in station) == (mode == "position_only")
+    assert ("torque_commanded" in station) == (mode == "torque_only")
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    simulator.AdvanceTo(0.0205)
+    status = _eval(controller["status_message"], context)
+    if mode == "position_only":
+        np.testing.assert_array_equal(_eval(station["position_commanded"], context), Q_DESIRED)
+        np.testing.assert_array_equal(status.joint_torque_commanded, np.zeros(N))
+    else:
+        np.testing.assert_array_equal(_eval(station["torque_commanded"], context), TAU_DESIRED)
+        np.testing.assert_array_equal(status.joint_position_commanded, Q)
+
+
+def test_unknown_control_mode_is_refused():
+    with pytest.raises(ValueError, match="control_mode 'fast'"):
+        AddArmLcmController(DiagramBuilder(), DrakeLcm("memq://"), N, control_mode="fast")
+
+
+def _status(utime, num_joints=N, q=Q):
+    msg = drake.lcmt_iiwa_status()
+    msg.utime = utime
+    msg.num_joints = num_joints
+    for name in ("joint_position_measured", "joint_velocity_estimated",
+                 "joint_position_commanded", "joint_position_ipo", "joint_torque_commanded",
+                 "joint_torque_measured", "joint_torque_external"):
+        setattr(msg, name, list(np.resize(q, num_joints)))
+    return msg
+
+
+def test_a_malformed_status_on_the_channel_is_a_fault_not_a_crash():
+    """Drake's IiwaStatusReceiver aborts the process on a wrong joint count: the gate keeps
+    such a message (and NaN) from it; the state holds the last good status."""
+    watchdog = ArmStatusWatchdog(N, period=0.001, max_age_s=0.02, first_message_timeout_s=1.0,
+                                 channel="STATUS")
+    lcm = DrakeLcm("memq://")
+    builder = DiagramBuilder()
+    bus = builder.AddSystem(LcmInterfaceSystem(lcm))
+    controller = AddArmLcmController(builder, bus, N, status_channel="STATUS",
+                                     command_channel="CMD", control_period=0.001)
+    builder.Connect(builder.AddSystem(ConstantVectorSource(np.zeros(2 * N))).get_output_port(),
+                    controller["desired_state"])
+    builder.Connect(builder.AddSystem(ConstantVectorSource(np.zeros(N))).get_output_port(),
+                    controller["torque"])
+    builder.AddSystem(watchdog)
+    builder.Connect(controller["status_message"], watchdog.GetInputPort("status"))
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    lcm.Publish("STATUS", _status(1000).encode())
+    simulator.AdvanceTo(0.0035)
+    np.testing.assert_array_equal(_eval(controller["state_estimated"], context)[:N], Q)
+    assert _eval(watchdog.GetOutputPort("ok"), context)[0] == 1
+
+    for bad in (_status(2000, num_joints=7), _status(3000, q=np.full(N, np.nan))):
+        lcm.Publish("STATUS", bad.encode())
+        simulator.AdvanceTo(context.get_time() + 0.003)
+        state = _eval(controller["state_estimated"], context)
+        np.testing.assert_array_equal(state[:N], Q)  # the last good status, no NaN
+        assert _eval(watchdog.GetOutputPort("ok"), context)[0] == 0
+    reasons = watchdog.problems(watchdog.GetMyContextFromRoot(context))
+    assert any("joint_position_measured contains NaN" in r for r in reasons), reasons
+
+    lcm.Publish("STATUS", _status(4000, q=2 * Q).encode())
+    simulator.AdvanceTo(context.get_time() + 0.003)
+    np.testing.assert_array_equal(_eval(controller["state_estimated"], context)[:N], 2 * Q)
+    assert _eval(watchdog.GetOutputPort("ok"), context)[0] == 1
+
+
+# --- watchdog -----------------------------------------------------------------------------
+
+
+def _watchdog_sim(max_age_s=0.005, timeout=1.0, channel="ARM_STATUS"):
+    watchdog = ArmStatusWatchdog(N, period=0.001, max_age_s=max_age_s,
+                                 first_message_timeout_s=timeout, channel=channel)
+    simulator = Simulator(watchdog)
+    context = simulator.get_mutable_context()
+    port = watchdog.GetInputPort("status")
+    port.FixValue(context, drake.lcmt_iiwa_status())  # the subscriber's default message
+    return watchdog, simulator, context, port
+
+
+def _ok_age(watchdog, context):
+    return (watchdog.GetOutputPort("ok").Eval(context)[0],
+            watchdog.GetOutputPort("age_s").Eval(context)[0])
+
+
+def test_watchdog_fresh_then_frozen():
+    watchdog, simulator, context, port = _watchdog_sim(max_age_s=0.005)
+    simulator.Initialize()
+    assert _ok_age(watchdog, context) == (0.0, 0.0)  # nothing yet: not ok
+    port.FixValue(context, _status(0))
+    simulator.AdvanceTo(0.0005)
+    # a fresh status every ms: the update at k ms sees utime k ms
+    for k in range(1, 31):
+        port.FixValue(context, _status(1000 * k))
+        simulator.AdvanceTo(0.001 * k + 0.0005)
+        ok, age = _ok_age(watchdog, context)
+        assert ok == 1 and age == 0.0, (k, ok, age)
+    # frozen from here: last change seen at the update at 30 ms
+    for k in range(31, 36):  # ages 1..5 ms: still ok (max_age_s = 5 ms)
+        simulator.AdvanceTo(0.001 * k + 0.0005)
+        ok, age = _ok_age(watchdog, context)
+        assert ok == 1 and age == pytest.approx(0.001 * (k - 30)), (k, ok, age)
+    simulator.AdvanceTo(0.0365)  # 6 ms old
+    ok, age = _ok_age(watchdog, context)
+    assert ok == 0 and age == pytest.approx(0.006)
+    assert "0.0060 s old (utime 30000 did not change" in watchdog.problems(context)[0]
+    # the stream resumes: ok again at the next update
+    port.FixValue(context, _status(37000))
+    simulator.AdvanceTo(0.0375)
+    assert _ok_age(watchdog, context) == (1.0, 0.0)
+
+
+def test_watchdog_wrong_size_or_non_finite_status_is_a_fault():
+    watchdog, simulator, context, port = _watchdog_sim()
+    port.FixValue(context, _status(1000))
+    simulator.AdvanceTo(0.0015)
+    assert _ok_age(watchdog, context)[0] == 1
+    port.FixValue(context, _status(2000, num_joints=7))
+    simulator.AdvanceTo(0.0025)  # no exception
+    assert _ok_age(watchdog, context)[0] == 0
+    assert "lcmt_iiwa_status.num_joints is 7, expected 6" in watchdog.problems(context)
+    port.FixValue(context, _status(3000, q=np.array([0, 0, np.inf, 0, 0, 0])))
+    simulator.AdvanceTo(0.0035)
+    assert _ok_age(watchdog, context)[0] == 0
+    port.FixValue(context, _status(4000))
+    simulator.AdvanceTo(0.0045)
+    assert _ok_age(watchdog, context) == (1.0, 0.0)
+    assert watchdog.problems(context) == []
+
+
+def test_watchdog_raises_when_no_first_message_comes():
+    watchdog, simulator, context, port = _watchdog_sim(timeout=0.05, channel="ARM_STATUS")
+    simulator.AdvanceTo(0.0495)  # not yet
+    assert _ok_age(watchdog, context) == (0.0, pytest.approx(0.049))
+    assert watchdog.problems(context) == ["no lcmt_iiwa_status on channel ARM_STATUS yet"]
+    with pytest.raises(RuntimeError, match="no lcmt_iiwa_status on channel ARM_STATUS after "
+                                           "0.05 s"):
+        simulator.AdvanceTo(0.06)
+
+
+def test_watchdog_first_message_in_time_never_raises():
+    watchdog, simulator, context, port = _watchdog_sim(timeout=0.05, max_age_s=1.0)
+    simulator.AdvanceTo(0.0405)
+    port.FixValue(context, _status(0))  # a real message may have utime 0
+    simulator.AdvanceTo(0.2)
+    assert _ok_age(watchdog, context)[0] == 1
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(num_joints=0), "num_joints"),
+    (dict(period=0.0), "period"),
+    (dict(max_age_s=0.0005), "max_age_s"),
+    (dict(first_message_timeout_s=float("nan")), "first_message_timeout_s"),
+])
+def test_watchdog_refuses_bad_parameters(kwargs, match):
+    args = dict(num_joints=N, period=0.001, max_age_s=0.005, first_message_timeout_s=1.0)
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        ArmStatusWatchdog(**args)
+
+
+# --- depth images -------------------------------------------------------------------------
+
+
+def test_depth_image_round_trip():
+    width, height = 8, 5
+    image = ImageDepth32F(width, height)
+    depth = np.arange(width * height, dtype=np.float32).reshape(height, width, 1) * 0.125 + 0.3
+    depth[0, 0, 0] = np.inf  # too far: RgbdSensor's convention
+    image.mutable_data[:] = depth
+    lcm = DrakeLcm("memq://")
+    builder = DiagramBuilder()
+    bus = builder.AddSystem(LcmInterfaceSystem(lcm))
+    source = builder.AddSystem(ConstantValueSource(AbstractValue.Make(image)))
+    station_port = AddDepthImageLcmStation(builder, bus, "DEPTH", publish_period=1 / 30,
+                                           name="cam0")
+    builder.Connect(source.get_output_port(), station_port)
+    controller_port = AddDepthImageLcmController(builder, bus, "DEPTH", name="cam0")
+    diagram = builder.Build()
+    simulator = Simulator(diagram)
+    context = simulator.get_mutable_context()
+    before = _eval(controller_port, context)
+    assert (before.width(), before.height()) == (0, 0)
+    simulator.AdvanceTo(0.05)
+    got = _eval(controller_port, context)
+    assert (got.width(), got.height()) == (width, height)
+    np.testing.assert_array_equal(got.data, depth)

@@ -27,9 +27,12 @@ Channels (names are parameters; the defaults are Drake's):
   (torque modes; the control mode is "position_only", "torque_only" or
   "position_and_torque", Drake's ``ParseIiwaControlMode``).
 * Depth images, station -> controller: ``drake.lcmt_image_array`` holding one depth32F image
-  (uncompressed, [m]; pixel type and frame as Drake's ``ImageToLcmImageArrayT`` writes them),
-  at the camera's rate. Station: ``AddDepthImageLcmStation``; controller:
-  ``AddDepthImageLcmController``.
+  ([m], inf where too far; zlib-compressed, lossless; pixel format, frame name and utime =
+  the station's time as Drake's ``ImageToLcmImageArrayT`` writes them), at the camera's rate.
+  Station: ``AddDepthImageLcmStation``; controller: ``AddDepthImageLcmController``.
+  Compressed because Drake 1.51's ``LcmImageArrayToImages`` copies only width * height
+  *bytes* of an uncompressed depth32F image (a quarter of it; the rest stays 0), which
+  tests/test_lcm_io.py found.
 
 Faults. Nothing received by the controller side raises inside a simulation step (a single
 exception: ``ArmStatusWatchdog``'s first-message timeout, a start-up failure):
@@ -285,14 +288,15 @@ class ArmStatusWatchdog(LeafSystem):
     once. Faults are outputs, never exceptions.
 
     The one exception: no message at all (the subscriber's default message: utime 0, no
-    joints) ``first_message_timeout_s`` of context time after initialization fails the
-    update (``EventStatus.Failed``), so the Simulator stops with a RuntimeError naming the
-    channel ("no lcmt_iiwa_status on channel X after N s"). That is a start-up failure (the
-    station is not running or on another channel), not a fault to ride through, and an
-    event's failure status is Drake's way to stop a simulation with a reason (the message
-    includes the time and this system's path); unlike an exception raised in the update it
-    also reaches a ``Simulator`` monitor-free driver loop as one clear error. Pass
-    ``math.inf`` to wait forever.
+    joints) ``first_message_timeout_s`` of context time after initialization raises a
+    RuntimeError naming the channel ("no lcmt_iiwa_status on channel X after N s") from the
+    first update at or after the timeout; ``Simulator.AdvanceTo`` passes it on unchanged.
+    That is a start-up failure (the station is not running, or on another channel or LCM
+    URL), not a fault to ride through, so it stops the run. It is raised in the update, not
+    by a Simulator monitor, so the watchdog works in any diagram without its builder
+    installing a monitor; ``EventStatus.Failed`` (Drake's failure status, the other
+    candidate) crashes pydrake 1.51 with a segmentation fault when a Python update returns
+    it. Pass ``math.inf`` to wait forever.
 
     Input ports:
         status: ``drake.lcmt_iiwa_status`` (abstract, Python): an ``LcmSubscriberSystem``'s
@@ -381,9 +385,10 @@ class ArmStatusWatchdog(LeafSystem):
         utime, changed, received, _, _, start = x.value()
         if not received and _is_default_status(msg):
             if t - start >= self._timeout - 1e-9:
-                return EventStatus.Failed(
-                    self, f"no lcmt_iiwa_status on channel {self._channel} after "
-                          f"{t - start:g} s (first_message_timeout_s = {self._timeout:g})")
+                raise RuntimeError(
+                    f"ArmStatusWatchdog: no lcmt_iiwa_status on channel {self._channel} after "
+                    f"{t - start:g} s (first_message_timeout_s = {self._timeout:g}; is the "
+                    f"station running, on this channel and LCM URL?)")
             x.SetAtIndex(self._OK, 0.0)
             x.SetAtIndex(self._AGE, t - start)
             return EventStatus.Succeeded()
@@ -582,8 +587,9 @@ def AddArmLcmStation(builder, lcm, num_joints: int, command_channel: str = COMMA
 def AddDepthImageLcmStation(builder, lcm, channel: str, publish_period: float, *,
                             name: str = "camera"):
     """The station's side of one depth camera on LCM: Drake's ``ImageToLcmImageArrayT``
-    (uncompressed) with one depth32F input, published on ``channel`` every
-    ``publish_period`` [s] (the camera's frame period) as an ``lcmt_image_array``.
+    (zlib-compressed: see the module docstring) with one depth32F input, published on
+    ``channel`` every ``publish_period`` [s] (the camera's frame period) as an
+    ``lcmt_image_array``.
 
     Returns:
         The depth image input port (``ImageDepth32F``, depth [m]; connect a
@@ -594,7 +600,7 @@ def AddDepthImageLcmStation(builder, lcm, channel: str, publish_period: float, *
         ValueError: publish_period <= 0.
     """
     _check_period("publish_period", publish_period)
-    to_lcm = builder.AddNamedSystem(f"{name}_image_to_lcm", ImageToLcmImageArrayT(False))
+    to_lcm = builder.AddNamedSystem(f"{name}_image_to_lcm", ImageToLcmImageArrayT(True))
     port = to_lcm.DeclareImageInputPort[PixelType.kDepth32F](name)
     publisher = builder.AddNamedSystem(
         f"{name}_image_publisher",
