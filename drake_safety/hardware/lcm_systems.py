@@ -40,14 +40,15 @@ exception: ``ArmStatusWatchdog``'s first-message timeout, a start-up failure):
 * ``LcmToSpheres`` turns a malformed sphere message into an empty, stale set (stamp
   ``NO_SAMPLE_STAMP``: the safety planner stops the arm on stale perception) with
   ``fault`` = 1 and the reason on its ``error`` port.
-* A status message of the wrong joint count or with NaN/inf values would abort the process
-  in Drake's ``IiwaStatusReceiver`` (a DRAKE_DEMAND); ``AddArmLcmController`` puts an
-  ``IiwaStatusGate`` before it, which passes well-formed messages on and holds the last
-  well-formed one otherwise, so a malformed message looks like a lost one; the watchdog
-  reports it (``ok`` = 0).
+* A status message of the wrong joint count aborts the process in Drake 1.51's
+  ``IiwaStatusReceiver`` (a failed DRAKE_DEMAND, not an exception), and NaN/inf values pass
+  through it; ``AddArmLcmController`` puts an ``IiwaStatusGate`` before it, which passes
+  well-formed messages on and holds the last well-formed one otherwise, so a malformed
+  message looks like a lost one; the watchdog reports it (``ok`` = 0).
 
-Known limit: on the station side a malformed *command* (wrong joint count) still aborts in
-Drake's ``IiwaCommandReceiver``: the station trusts its controller.
+Known limit: on the station side a command of the wrong joint count makes Drake's
+``IiwaCommandReceiver`` raise a RuntimeError ("IiwaCommandReceiver expected num_joints =
+6, but received 7") from the station's simulation step: the station trusts its controller.
 """
 
 from __future__ import annotations
