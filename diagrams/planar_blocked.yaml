@@ -9,7 +9,7 @@ description: "Fig. 6: the upper obstacle blocks joint 1; the arm settles between
 task:
   waypoints: [[0.0, 0.0, 0.0], [1.5707963267948966, 0.0, 0.0]]
   times: [0.0, 4.0]
-humans:
+obstacles:
   - name: upper
     radius: 0.2
     positions: [[1.0, 0.0, 0.6]]

@@ -14,7 +14,7 @@ description: "Fig. 5: higher obstacle stationary, lower one rises 0.5 m; the arm
 task:
   waypoints: [[0.0, 0.0, 0.0], [1.5707963267948966, 0.0, 0.0]]
   times: [0.0, 4.0]
-humans:
+obstacles:
   - name: upper
     radius: 0.2
     positions: [[0.9, 0.0, 1.0]]

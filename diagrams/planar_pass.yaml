@@ -11,7 +11,7 @@ task:
   waypoints: [[0.0, 0.0, 0.0], [1.5707963267948966, 0.0, 0.0]]
   times: [0.0, 4.0]
   replan_speed_rad_s: 1.0
-humans:
+obstacles:
   - name: person
     shape: capsule
     radius: 0.2

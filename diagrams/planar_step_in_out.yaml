@@ -16,7 +16,7 @@ description: "A person steps into the arm's way and out within 2.5 s, waits besi
 task:
   waypoints: [[0.0, 0.0, 0.0], [1.5707963267948966, 0.0, 0.0]]
   times: [0.0, 4.0]
-humans:
+obstacles:
   - name: person
     shape: capsule
     radius: 0.2

@@ -217,7 +217,7 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
     camera = scenario.perception.kind == "camera"
     if camera and not scenario.perception.cameras:
         raise ScenarioError(f"{where}: perception.cameras: kind camera needs a camera")
-    humans = add(HumanBodies(scenario.humans,
+    humans = add(HumanBodies(scenario.obstacles,
                              scene_graph if (meshcat is not None or camera) else None,
                              people=scenario.people,
                              sample_period=scenario.simulation.control_period),

@@ -66,7 +66,7 @@ SUMMARY_KEYS = {
     "safety_enabled": "whether the safety system was on (--no-safety turns it off)",
     "duration_s": "simulated time [s]",
     "min_distance_m": "ground-truth minimum distance, robot spheres vs true obstacle spheres [m]",
-    "obstacle_names": "the obstacles of the scenario, in order: its humans, then its people",
+    "obstacle_names": "the scenario's obstacles, in order: its plain obstacles, then its people",
     "min_distance_per_obstacle_m": "min_distance_m per obstacle, in obstacle_names order [m]",
     "closest_person": "the obstacle (person or object) at min_distance_m (null with none)",
     "closest_body_region": "the ISO/TS 15066 body region at min_distance_m ('none' for an "

@@ -77,7 +77,7 @@ def test_each_danger_summary_is_taken_at_the_state_it_is_named_for(tmp_path):
     from drake_safety.run import SimulateScenario
 
     data = yaml.safe_load(resolve_scenario_path("planar_pass").read_text())
-    data["humans"][0].update(positions=[[0.75, 0.0, 0.75]], times=[0.0])  # standing still
+    data["obstacles"][0].update(positions=[[0.75, 0.0, 0.75]], times=[0.0])  # standing still
     (tmp_path / "still.yaml").write_text(yaml.safe_dump(data))
     scenario = LoadScenario(tmp_path / "still.yaml")
     result = SimulateScenario(scenario, duration=0.6)

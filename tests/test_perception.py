@@ -281,7 +281,7 @@ def test_velocities_equal_the_plain_differencing_on_a_person_stream():
     from drake_safety.scenario import LoadScenario
 
     s = LoadScenario("crs_two_people")
-    source = HumanBodies(s.humans, None, people=s.people)
+    source = HumanBodies(s.obstacles, None, people=s.people)
     tau = 0.02
     per = SpherePerception(PerceptionConfig(noise_std_m=0.002, velocity_filter_s=tau, seed=5))
     state, previous = None, None
@@ -306,7 +306,7 @@ def test_a_noise_free_sample_keeps_the_truths_checked_arrays():
     from drake_safety.scenario import LoadScenario
 
     s = LoadScenario("crs_two_people")
-    source = HumanBodies(s.humans, None, people=s.people, sample_period=1e-3)
+    source = HumanBodies(s.obstacles, None, people=s.people, sample_period=1e-3)
     plain = SpherePerception(PerceptionConfig(velocity_filter_s=0.0))
     inflated = SpherePerception(PerceptionConfig(velocity_filter_s=0.0,
                                                  radius_inflation_m=0.01))
@@ -499,7 +499,7 @@ def test_zero_frames_and_the_camera_kind_are_refused():
 
 
 @pytest.mark.parametrize("field, value", [
-    ("drop_probability", 1.0), ("drop_probability", -0.1), ("frozen", [[1.0, 0.5]]),
+    ("drop_probability", 1.5), ("drop_probability", -0.1), ("frozen", [[1.0, 0.5]]),
     ("invalid", [[1.0]]), ("latency_spikes", [[1.0, 2.0]]),
     ("latency_spikes", [[1.0, 2.0, -0.1]]), ("velocity_filter_s", -1.0),
 ])

@@ -22,7 +22,7 @@ def test_builtin_scenarios_use_table1():
     s = LoadScenario("planar_clear")
     p = s.safety.danger_params()
     assert (p.d_min, p.d_max, p.v_min, p.v_max, p.threshold) == (0.4, 0.8, -0.2, 1.0, 0.3)
-    assert [h.radius for h in s.humans] == [0.2, 0.2]
+    assert [h.radius for h in s.obstacles] == [0.2, 0.2]
 
 
 def test_defaults_live_in_the_dataclasses():
@@ -34,23 +34,23 @@ def test_defaults_live_in_the_dataclasses():
 
 def test_overrides_apply_with_yaml_values():
     s = LoadScenario("planar_clear", overrides=["safety.threshold=0.5", "safety.enabled=false",
-                                                "humans.1.radius=0.25",
+                                                "obstacles.1.radius=0.25",
                                                 "task.times=[0, 3]"])
     assert s.safety.threshold == 0.5
     assert s.safety.enabled is False
-    assert s.humans[1].radius == 0.25
+    assert s.obstacles[1].radius == 0.25
     assert s.task.times == [0.0, 3.0]
 
 
 @pytest.mark.parametrize("text, field", [
     ("safety: {thresh: 1}", "safety.thresh"),
-    ("humans: [{nme: a}]", "humans[0].nme"),
+    ("obstacles: [{nme: a}]", "obstacles[0].nme"),
     ("safety: {km: abc}", "safety.km"),
     ("safety: {v_min: 0.1}", "safety.v_min"),
     ("safety: {d_min: 0.9}", "safety.d_max"),
-    ("humans: [{radius: -1}]", "humans[0].radius"),
-    ("humans: [{shape: cube}]", "humans[0].shape"),
-    ("humans: [{positions: [[0, 0]]}]", "humans[0].positions[0]"),
+    ("obstacles: [{radius: -1}]", "obstacles[0].radius"),
+    ("obstacles: [{shape: cube}]", "obstacles[0].shape"),
+    ("obstacles: [{positions: [[0, 0]]}]", "obstacles[0].positions[0]"),
     ("task: {times: [0, 1, 2]}", "task.times"),
     ("task: {times: [1, 0]}", "task.times"),
     ("perception: {rate_hz: 0}", "perception.rate_hz"),
@@ -74,7 +74,7 @@ def test_overrides_apply_with_yaml_values():
     ("task: {times: [-1, 4]}", "task.times"),
     ("simulation: {time_step: 0.01}", "simulation.time_step"),
     ("simulation: {time_step: 0.0003}", "simulation.time_step"),
-    ("humans: [{shape: sphere, length: 2}]", "humans[0].length"),
+    ("obstacles: [{shape: sphere, length: 2}]", "obstacles[0].length"),
     ("perception: {seed: -1}", "perception.seed"),
     ("perception: {velocity_filter_s: -1}", "perception.velocity_filter_s"),
 ])
@@ -89,8 +89,9 @@ CAMERA = "perception: {kind: camera, stale_timeout_s: 0.2, cameras: [%s]}"
 
 @pytest.mark.parametrize("text, field, words", [
     ("perception: {kind: lidar}", "perception.kind", "'truth' or 'camera'"),
-    ("perception: {drop_probability: 1.0}", "perception.drop_probability", "[0, 1)"),
-    ("perception: {drop_probability: -0.1}", "perception.drop_probability", "[0, 1)"),
+    ("perception: {drop_probability: 1.5}", "perception.drop_probability", "[0, 1]"),
+    ("perception: {drop_probability: -0.1}", "perception.drop_probability", "[0, 1]"),
+    ("perception: {drop_probability: .nan}", "perception.drop_probability", "[0, 1]"),
     ("perception: {frozen: [[2, 1]]}", "perception.frozen[0]", "end > start"),
     ("perception: {invalid: [[0, .inf]]}", "perception.invalid[0]", "end > start"),
     ("perception: {invalid: [[1]]}", "perception.invalid[0]", "[start, end]"),
@@ -146,9 +147,11 @@ CAMERA = "perception: {kind: camera, stale_timeout_s: 0.2, cameras: [%s]}"
      "> 0"),
     ("perception: {tracker: {unseen_growth_m_s: -1}}", "perception.tracker.unseen_growth_m_s",
      ">= 0"),
+    # the cameras share one fps (CameraPerception takes all their frames at one tick)
+    (CAMERA % "{name: a, fps: 30}, {name: b, fps: 15}", "perception.cameras[1].fps",
+     "share one fps"),
     # 0.09 s pipeline latency + 1/30 s frame interval of the slowest camera = 0.123 s
-    ("perception: {kind: camera, stale_timeout_s: 0.12, cameras: [{name: a, fps: 60}, "
-     "{name: b, fps: 30}]}",
+    ("perception: {kind: camera, stale_timeout_s: 0.12, cameras: [{name: a}, {name: b}]}",
      "perception.stale_timeout_s", "slowest camera + the control period (0.1243 s)"),
     # fresh data is up to latency + 1/fps + one control period old: 0.124 s is too little
     ("perception: {kind: camera, stale_timeout_s: 0.124, cameras: [{}]}",
@@ -161,8 +164,8 @@ def test_bad_perception_values_name_the_field(text, field, words):
 
 
 def test_good_perception_configs_load():
-    s = LoadScenario(data=CAMERA % "{name: front}, {name: side, fps: 60}")
-    assert s.perception.kind == "camera" and [c.fps for c in s.perception.cameras] == [30, 60]
+    s = LoadScenario(data=CAMERA % "{name: front}, {name: side, fps: 30}")
+    assert s.perception.kind == "camera" and [c.fps for c in s.perception.cameras] == [30, 30]
     s = LoadScenario(data="perception: {kind: camera, stale_timeout_s: 0.125, cameras: [{}]}")
     assert s.perception.stale_timeout_s == 0.125
     s = LoadScenario(data="perception: {drop_probability: 0.5, frozen: [[1, 2]], invalid: "
@@ -193,7 +196,7 @@ def test_negative_exponent_float():
 
 @pytest.mark.parametrize("name", ["-e3", "e5", "1e", "run.e3"])
 def test_strings_that_look_like_exponents_stay_strings(name):
-    assert LoadScenario(data=f"humans: [{{name: {name}}}]").humans[0].name == name
+    assert LoadScenario(data=f"obstacles: [{{name: {name}}}]").obstacles[0].name == name
 
 
 def test_name_from_a_file_stem_is_made_safe(tmp_path):
@@ -227,8 +230,8 @@ def test_bad_override_is_an_error():
         LoadScenario("planar_clear", overrides=["safety.threshold"])
     with pytest.raises(ScenarioError, match="unknown key 'safety.nope'"):
         LoadScenario("planar_clear", overrides=["safety.nope=1"])
-    with pytest.raises(ScenarioError, match="humans.9"):
-        LoadScenario("planar_clear", overrides=["humans.9.radius=1"])
+    with pytest.raises(ScenarioError, match="obstacles.9"):
+        LoadScenario("planar_clear", overrides=["obstacles.9.radius=1"])
 
 
 def test_unknown_scenario_lists_the_builtins():

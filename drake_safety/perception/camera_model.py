@@ -32,7 +32,7 @@ import math
 import numpy as np
 from pydrake.math import RigidTransform, RotationMatrix
 
-from drake_safety.scenario import StereoNoiseConfig
+from drake_safety.perception.config import StereoNoiseConfig
 
 #: World up (+z_W): the image's up direction is the projection of it (camera_pose).
 _UP_W = np.array([0.0, 0.0, 1.0])
@@ -142,15 +142,7 @@ def stereo_depth_sigma(z_m, intrinsics: CameraIntrinsics, noise: StereoNoiseConf
 
 
 def _check_noise(noise: StereoNoiseConfig) -> None:
-    if not (math.isfinite(noise.baseline_m) and noise.baseline_m > 0.0):
-        raise ValueError(f"noise.baseline_m must be positive, got {noise.baseline_m!r}")
-    if not (math.isfinite(noise.sigma_disparity_px) and noise.sigma_disparity_px >= 0.0):
-        raise ValueError("noise.sigma_disparity_px must be finite and >= 0, got "
-                         f"{noise.sigma_disparity_px!r}")
-    if not (0.0 <= noise.hole_fraction <= 1.0):
-        raise ValueError(f"noise.hole_fraction must lie in [0, 1], got {noise.hole_fraction!r}")
-    if isinstance(noise.seed, bool) or int(noise.seed) != noise.seed or noise.seed < 0:
-        raise ValueError(f"noise.seed must be an integer >= 0, got {noise.seed!r}")
+    noise.Validate("stereo noise", "noise")  # its one rule per field (perception/config.py)
 
 
 def apply_stereo_noise(depth: np.ndarray, intrinsics: CameraIntrinsics,

@@ -55,7 +55,8 @@ from drake_safety.perception.camera_model import (
     apply_stereo_noise,
     camera_pose,
 )
-from drake_safety.scenario import DepthCameraConfig, Scenario
+from drake_safety.perception.config import DepthCameraConfig, ValidateCameras
+from drake_safety.scenario import Scenario
 
 #: The name of the VTK render engine the cameras use.
 RENDERER_NAME = "depth_vtk"
@@ -82,11 +83,7 @@ def CameraPoseOf(camera: DepthCameraConfig) -> RigidTransform:
 
 
 def _check_camera(camera: DepthCameraConfig) -> None:
-    if not (0.0 < camera.min_depth_m < camera.max_depth_m and np.isfinite(camera.max_depth_m)):
-        raise ValueError(f"camera {camera.name!r}: need 0 < min_depth_m < max_depth_m, got "
-                         f"[{camera.min_depth_m}, {camera.max_depth_m}]")
-    if not (np.isfinite(camera.fps) and camera.fps > 0):
-        raise ValueError(f"camera {camera.name!r}: fps must be > 0, got {camera.fps}")
+    camera.Validate(f"camera {camera.name!r}", "camera")  # perception/config.py's rules
 
 
 def MakeDepthRenderCamera(camera: DepthCameraConfig,
@@ -233,9 +230,7 @@ def AddDepthCameras(builder: DiagramBuilder, scene_graph: SceneGraph,
     Raises:
         ValueError: two cameras with one name, or a camera with an impossible range or rate.
     """
-    names = [c.name for c in cameras]
-    if len(set(names)) != len(names):
-        raise ValueError(f"camera names must be unique, got {names}")
+    ValidateCameras(cameras, "AddDepthCameras", "cameras")  # unique names, each camera's rules
     renderer = AddDepthRenderer(scene_graph)
     SimplifyPerceptionGeometry(scene_graph)
     sensors = []
@@ -319,9 +314,8 @@ def CaptureBackgrounds(scenario: Scenario) -> dict[str, list[np.ndarray]]:
     ``pipeline.background_frames`` noisy depth frames of the static scene (module docstring),
     for ``DepthPipeline.set_background``."""
     cameras = list(scenario.perception.cameras)
+    scenario.perception.pipeline.Validate("CaptureBackgrounds", "perception.pipeline")
     n = int(scenario.perception.pipeline.background_frames)
-    if n < 1:
-        raise ValueError(f"perception.pipeline.background_frames must be >= 1, got {n}")
     clean = RenderStaticScene(scenario, cameras)
     frames = {}
     for camera, depth in zip(cameras, clean, strict=True):

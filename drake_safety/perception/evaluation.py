@@ -122,7 +122,7 @@ class _Renderer:
         self.arm = AddWorld(plant, scenario.robot.model_url, scenario.directives,
                             scenario.robot.model_name)
         plant.Finalize()
-        humans = builder.AddSystem(HumanBodies(scenario.humans, scene_graph,
+        humans = builder.AddSystem(HumanBodies(scenario.obstacles, scene_graph,
                                                people=scenario.people))
         builder.Connect(humans.geometry_pose_output,
                         scene_graph.get_source_pose_port(humans.source_id()))

@@ -21,20 +21,9 @@ WINDOW_KINDS = {"dropouts": 2, "frozen": 2, "invalid": 2, "zero_frames": 2,
 
 
 def _windows(config, name: str, width: int) -> np.ndarray:
-    """A window list of the config as a (D, width) array; raises ValueError if malformed.
-
-    Rows are [start, end) (and extra_s >= 0 for width 3), finite, with end > start."""
-    value = getattr(config, name)
-    form = "[start, end]" if width == 2 else "[start, end, extra_s]"
-    windows = [tuple(w) for w in value]
-    if any(len(w) != width for w in windows):
-        raise ValueError(f"PerceptionConfig.{name} must be {form} lists, got {value}")
-    d = np.array(windows, dtype=float).reshape(-1, width)
-    if not np.isfinite(d).all() or (d[:, 1] <= d[:, 0]).any() or (width == 3
-                                                                    and (d[:, 2] < 0).any()):
-        raise ValueError(f"PerceptionConfig.{name} must be finite {form} with end > start"
-                         + (" and extra_s >= 0" if width == 3 else "") + f", got {value}")
-    return d
+    """A window list of the config as a (D, width) array (``PerceptionConfig.Validate``
+    checks the windows: rows [start, end) with end > start, and extra_s >= 0)."""
+    return np.array([tuple(w) for w in getattr(config, name)], dtype=float).reshape(-1, width)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -45,7 +34,7 @@ class FaultWindows:
 
     @staticmethod
     def FromConfig(config) -> FaultWindows:
-        """Raises ValueError for a malformed window (named with its field)."""
+        """The windows of a ``PerceptionConfig`` (validated: ``PerceptionConfig.Validate``)."""
         return FaultWindows({name: _windows(config, name, width)
                              for name, width in WINDOW_KINDS.items()})
 

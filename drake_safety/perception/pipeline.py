@@ -137,8 +137,8 @@ import math
 import numpy as np
 
 from drake_safety.perception.camera_model import CameraIntrinsics, stereo_depth_sigma
+from drake_safety.perception.config import CameraPipelineConfig, DepthCameraConfig
 from drake_safety.perception.tracker import Detection
-from drake_safety.scenario import CameraPipelineConfig, DepthCameraConfig
 
 #: The display cloud of a frame holds at most this many points.
 MAX_CLOUD_POINTS = 500
@@ -870,25 +870,18 @@ class DepthPipeline:
         self._R_WC, self._p_WC = _pose(X_WC)
         self._pipeline = pipeline
         self._camera = camera
-        self._stride = _check_stride(pipeline.pixel_stride)
-        self._tolerance = _non_negative("pipeline.background_tolerance_m",
-                                        pipeline.background_tolerance_m)
-        self._robot_margin = _non_negative("pipeline.robot_margin_m", pipeline.robot_margin_m)
-        self._voxel = _positive("pipeline.voxel_size_m", pipeline.voxel_size_m)
-        self._unseen = _non_negative("pipeline.unseen_depth_m", pipeline.unseen_depth_m)
-        self._radius_margin = _non_negative("pipeline.radius_margin_m", pipeline.radius_margin_m)
-        self._min_points = _check_min_points(pipeline.min_cluster_points,
-                                             "pipeline.min_cluster_points")
+        pipeline.Validate("DepthPipeline", "pipeline")  # one rule per field: perception/config.py
+        self._stride = int(pipeline.pixel_stride)
+        self._tolerance = float(pipeline.background_tolerance_m)
+        self._robot_margin = float(pipeline.robot_margin_m)
+        self._voxel = float(pipeline.voxel_size_m)
+        self._unseen = float(pipeline.unseen_depth_m)
+        self._radius_margin = float(pipeline.radius_margin_m)
+        self._min_points = int(pipeline.min_cluster_points)
         self._merge = pipeline.merge_along_rays
         self._min_valid = float(pipeline.min_valid_fraction)
-        if not 0.0 <= self._min_valid < 1.0:
-            raise ValueError(f"pipeline.min_valid_fraction must lie in [0, 1), got "
-                             f"{pipeline.min_valid_fraction}")
-        if not isinstance(self._merge, bool):
-            raise ValueError("pipeline.merge_along_rays must be a bool, got "
-                             f"{pipeline.merge_along_rays!r}")
         stereo_depth_sigma(1.0, intrinsics, camera.noise)  # validates the noise model
-        self._reach = _non_negative("pipeline.border_reach_m", pipeline.border_reach_m)
+        self._reach = float(pipeline.border_reach_m)
         self._edge_pixels = edge_pixel_mask(intrinsics.shape, self._stride,
                                             pipeline.border_band_px)
         near, far = camera.min_depth_m, camera.max_depth_m

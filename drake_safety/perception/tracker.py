@@ -79,7 +79,7 @@ from typing import NamedTuple
 import numpy as np
 
 from drake_safety.core.spheres import SphereSet
-from drake_safety.scenario import TrackerConfig
+from drake_safety.perception.config import TrackerConfig
 
 
 def _read_only(a: np.ndarray) -> np.ndarray:
@@ -286,14 +286,8 @@ class TrackerOutput:
 
 
 def _check_config(config: TrackerConfig, velocity_filter_s: float):
-    for name, positive in (("process_noise", True), ("measurement_noise_m", True),
-                           ("gate_m", True), ("track_timeout_s", True),
-                           ("unseen_growth_m_s", False)):
-        v = getattr(config, name)
-        ok = isinstance(v, (int, float)) and math.isfinite(v) and (v > 0 if positive else v >= 0)
-        if not ok:
-            raise ValueError(f"TrackerConfig.{name} must be {'> 0' if positive else '>= 0'}, "
-                             f"got {v}")
+    config.Validate("PersonTracker", "TrackerConfig")  # one rule per field: perception/config.py
+    # velocity_filter_s is PersonTracker's argument (PerceptionConfig's field is checked there)
     if not (math.isfinite(velocity_filter_s) and velocity_filter_s >= 0):
         raise ValueError(f"PerceptionConfig.velocity_filter_s must be >= 0, "
                          f"got {velocity_filter_s}")

@@ -82,11 +82,11 @@ from pydrake.systems.sensors import ImageDepth32F
 
 from drake_safety.core.spheres import SphereSet
 from drake_safety.perception.camera_model import apply_stereo_noise
+from drake_safety.perception.config import PerceptionConfig
 from drake_safety.perception.depth_camera import CameraIntrinsicsOf, CameraPoseOf
 from drake_safety.perception.fault_windows import FaultWindows, NewestDelivered
 from drake_safety.perception.pipeline import DepthPipeline
 from drake_safety.perception.tracker import PersonTracker, TrackerState
-from drake_safety.scenario import PerceptionConfig
 from drake_safety.systems.sphere_perception import NO_SAMPLE_STAMP
 
 #: A frame's status in the log. "ok": every camera gave data; "dropped": a camera's frame was
@@ -297,28 +297,23 @@ class CameraPerception(LeafSystem):
         reach_zone: where a lost track holds the output (``ArmReachZone``); None: everywhere.
 
     Raises:
-        ValueError: no camera, cameras with different fps or names used twice, a camera
-            without background frames, malformed fault windows, a bad latency or probability.
+        ValueError: another kind than "camera", a camera without background frames, or a
+            config that ``PerceptionConfig.Validate`` refuses (a ``ScenarioError`` naming the
+            field: no camera, cameras with different fps or names used twice, malformed
+            fault windows, a bad latency or probability).
     """
 
     def __init__(self, config: PerceptionConfig, evaluation, backgrounds: dict,
                  reach_zone: ReachZone | None = None):
         super().__init__()
+        if config.kind != "camera":
+            raise ValueError(f"CameraPerception needs perception.kind 'camera', got "
+                             f"{config.kind!r}")
+        config.Validate("CameraPerception")  # the rules of every field (perception/config.py)
         cameras = list(config.cameras)
-        if not cameras:
-            raise ValueError("CameraPerception needs at least one camera (perception.cameras)")
-        names = [c.name for c in cameras]
-        if len(set(names)) != len(names):
-            raise ValueError(f"perception.cameras: names must be unique, got {names}")
         rates = {float(c.fps) for c in cameras}
-        if len(rates) != 1 or not all(math.isfinite(r) and r > 0 for r in rates):
-            raise ValueError(f"perception.cameras must share one fps > 0, got {sorted(rates)}")
         latency = float(config.pipeline.latency_s)
-        if not (math.isfinite(latency) and latency >= 0):
-            raise ValueError(f"perception.pipeline.latency_s must be >= 0, got {latency}")
         p = float(config.drop_probability)
-        if not 0.0 <= p <= 1.0:
-            raise ValueError(f"perception.drop_probability must lie in [0, 1], got {p}")
         self._config = config
         self._cameras = cameras
         self._fps = rates.pop()

@@ -53,18 +53,18 @@ from pydrake.math import RigidTransform, RotationMatrix
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from drake_safety.bodies.body_regions import NO_REGION
+from drake_safety.bodies.config import ObstacleConfig
 from drake_safety.bodies.motion import KeyframeMotion
 from drake_safety.bodies.obstacle_spheres import body_spheres
 from drake_safety.bodies.person import PART_NAMES, PersonModel
 from drake_safety.core.spheres import SphereSet
-from drake_safety.scenario import HumanBodyConfig
 
 #: Render label of obstacle i is ``RenderLabel(HUMAN_RENDER_LABEL_BASE + i)``: far above the
 #: labels MultibodyPlant assigns (its body indices), below ``RenderLabel.kMaxUnreserved``.
 HUMAN_RENDER_LABEL_BASE = 10000
 
 
-def _shape_and_pose(cfg: HumanBodyConfig):
+def _shape_and_pose(cfg: ObstacleConfig):
     """Drake shape of a body and its pose X_BG in the body frame."""
     if cfg.shape == "sphere":
         return Sphere(cfg.radius), RigidTransform()
@@ -132,7 +132,7 @@ class HumanBodies(LeafSystem):
     #: 256 (the time-batch API's fixed cost per call).
     TABLE_BLOCK = 256
 
-    def __init__(self, humans: list[HumanBodyConfig], scene_graph: SceneGraph | None,
+    def __init__(self, humans: list[ObstacleConfig], scene_graph: SceneGraph | None,
                  people=(), source_name: str = "human_bodies",
                  sample_period: float | None = None):
         """Registers the obstacles with ``scene_graph``.

@@ -83,9 +83,9 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem
 
 from drake_safety.core.spheres import SphereSet, _kernels
+from drake_safety.perception.config import PerceptionConfig
 from drake_safety.perception.fault_windows import FaultWindows, NewestDelivered
 from drake_safety.perception.tracker import Detection, PersonTracker, TrackerState
-from drake_safety.scenario import PerceptionConfig
 
 #: Stamp of the output before any sample is old enough to be delivered [s].
 NO_SAMPLE_STAMP = -1e9
@@ -138,26 +138,15 @@ class SpherePerception(LeafSystem):
                 fault windows (``kind`` must be "truth").
 
         Raises:
-            ValueError: A non-positive rate, negative latency/noise/inflation/seed, a drop
-                probability outside [0, 1), a malformed fault window, zero_frames, another
-                kind, or a bad tracker config (each names the field).
+            ValueError: another kind, or a config that ``PerceptionConfig.Validate`` refuses
+                (a ``ScenarioError`` naming the field: a non-positive rate, a drop
+                probability outside [0, 1], a malformed fault window, zero_frames, ...).
         """
         super().__init__()
         if config.kind != "truth":
             raise ValueError(f"PerceptionConfig.kind must be 'truth' for SpherePerception, "
                              f"got {config.kind!r}")
-        for name in ("rate_hz", "latency_s", "noise_std_m", "radius_inflation_m"):
-            value = getattr(config, name)
-            if not math.isfinite(value) or value < 0 or (name == "rate_hz" and value == 0):
-                raise ValueError(f"PerceptionConfig.{name} is invalid: {value}")
-        if config.seed < 0:
-            raise ValueError(f"PerceptionConfig.seed must be >= 0, got {config.seed}")
-        p = config.drop_probability
-        if not (math.isfinite(p) and 0.0 <= p < 1.0):
-            raise ValueError(f"PerceptionConfig.drop_probability must be in [0, 1), got {p}")
-        if config.zero_frames:
-            raise ValueError("PerceptionConfig.zero_frames are all-zero depth frames: they "
-                             "apply to kind 'camera' only")
+        config.Validate("SpherePerception")  # the rules of every field (perception/config.py)
         self._config = config
         self._period = 1.0 / config.rate_hz
         self._windows = FaultWindows.FromConfig(config)
