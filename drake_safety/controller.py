@@ -164,7 +164,7 @@ def _limits(plant, name, default):
 def NumObstacles(scenario: Scenario) -> int:
     """The obstacles the safety planner keeps one danger index for: the plain moving bodies
     and the people (HumanBodies' order), at least one slot."""
-    return max(len(scenario.humans) + len(scenario.people), 1)
+    return max(len(scenario.obstacles) + len(scenario.people), 1)
 
 
 @dataclasses.dataclass(frozen=True)

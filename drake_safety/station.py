@@ -72,10 +72,8 @@ def MakeSafetyStation(scenario: Scenario, meshcat=None) -> Diagram:
     # People and obstacles are geometry only where something draws or renders them: SceneGraph
     # evaluates every source's poses on every plant step, which a headless run need not pay.
     # The camera perception renders them (perception role), so it always registers them.
-    camera = scenario.perception.kind == "camera"
-    if camera and not scenario.perception.cameras:
-        raise ScenarioError(f"{where}: perception.cameras: kind camera needs a camera")
-    humans = add(HumanBodies(scenario.humans,
+    camera = scenario.perception.kind == "camera"  # with a camera (PerceptionConfig.Validate)
+    humans = add(HumanBodies(scenario.obstacles,
                              scene_graph if (meshcat is not None or camera) else None,
                              people=scenario.people,
                              sample_period=scenario.simulation.control_period),
