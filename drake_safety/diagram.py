@@ -66,6 +66,7 @@ from drake_safety.systems.camera_perception import (
     DISPLAYED_SPHERES_PER_OBSTACLE,
     AddCameraPerception,
 )
+from drake_safety.systems.depth_camera_sensor import AddCameraSensors
 from drake_safety.systems.human_bodies import HumanBodies
 from drake_safety.systems.replanner import Replanner
 from drake_safety.systems.safety_planner import SafetyPlanner
@@ -227,9 +228,11 @@ def MakeSafetyDiagram(scenario: Scenario, meshcat=None) -> Diagram:
         if camera:  # one Python pose call per frame, not per plant step (depth_camera.py)
             poses = AddSampledPoses(builder, humans, scenario.perception.cameras[0].fps)
         builder.Connect(poses, scene_graph.get_source_pose_port(humans.source_id()))
-    if camera:  # depth cameras -> CameraPerception (systems/camera_perception.py)
-        perception = AddCameraPerception(builder, scenario, scene_graph, evaluation(),
-                                         plant.get_state_output_port(arm), q_lower, q_upper)
+    if camera:  # depth cameras (systems/depth_camera_sensor.py) -> CameraPerception
+        images = AddCameraSensors(builder, scenario, scene_graph)
+        perception = AddCameraPerception(builder, scenario, evaluation(),
+                                         plant.get_state_output_port(arm), images, q_lower,
+                                         q_upper)
     else:
         perception = add(SpherePerception(scenario.perception), "perception")
         builder.Connect(humans.true_spheres_output, perception.true_spheres_input)

@@ -81,12 +81,20 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
 
 from drake_safety.core.spheres import SphereSet
-from drake_safety.perception.camera_model import apply_stereo_noise
 from drake_safety.perception.depth_camera import CameraIntrinsicsOf, CameraPoseOf
-from drake_safety.perception.fault_windows import FaultWindows, NewestDelivered
+from drake_safety.perception.fault_windows import (
+    TIME_TOLERANCE_S,
+    FaultWindows,
+    NewestDelivered,
+)
 from drake_safety.perception.pipeline import DepthPipeline
 from drake_safety.perception.tracker import PersonTracker, TrackerState
 from drake_safety.scenario import PerceptionConfig
+from drake_safety.systems.depth_camera_sensor import (
+    NO_FRAME_TIME,
+    CameraPortNames,
+    WarmupFrameCount,
+)
 from drake_safety.systems.sphere_perception import NO_SAMPLE_STAMP
 
 #: A frame's status in the log. "ok": every camera gave data; "dropped": a camera's frame was
@@ -259,6 +267,7 @@ class CameraState:
         queue: frames awaiting or in delivery, oldest first.
         tracker: the PersonTracker's state.
         last_frames: each camera's last frame (None before its first).
+        frame_times: each camera's last frame's capture time (empty before the first tick).
         log: the frame log as a linked list (previous, FrameRecord) (None: empty).
         held_tracks: the lost tracks (``tracker.Track``, their last spheres) that hold the
             output (empty: not held).
@@ -268,6 +277,7 @@ class CameraState:
     queue: tuple[_Delivery, ...] = ()
     tracker: TrackerState = dataclasses.field(default_factory=TrackerState)
     last_frames: tuple = ()
+    frame_times: tuple = ()
     log: tuple | None = None
     held_tracks: tuple = ()
 
@@ -278,9 +288,14 @@ class CameraState:
 class CameraPerception(LeafSystem):
     """Depth images -> a stamped, tracked ``SphereSet`` (module docstring).
 
-    Input ports:
-        depth_image_<name>: ``ImageDepth32F`` (abstract) of each camera of
-            ``config.cameras`` (an ``RgbdSensor``'s ``depth_image_32f``).
+    Input ports, per camera of ``config.cameras`` (``<name>`` its name; a
+    ``DepthCameraSensor``'s outputs of the same names, or a real camera's):
+        <name>.depth_image: ``ImageDepth32F`` (abstract): the camera's newest frame.
+        <name>.frame_time: 1-vector: its capture time [s] (-inf: none yet). A frame is new
+            when its capture time is later than the last one seen.
+        <name>.warmup_frames: (abstract, optional: unconnected, no warm-up) the
+            ``CameraFrame``s the camera delivered before t = 0, read by the initialization.
+    and:
         measured_state: the arm's [q; v] (for the robot self-filter).
 
     Output ports:
@@ -298,7 +313,7 @@ class CameraPerception(LeafSystem):
 
     Raises:
         ValueError: no camera, cameras with different fps or names used twice, a camera
-            without background frames, malformed fault windows, a bad latency or probability.
+            without background frames, malformed fault windows, a bad latency.
     """
 
     def __init__(self, config: PerceptionConfig, evaluation, backgrounds: dict,
@@ -316,16 +331,12 @@ class CameraPerception(LeafSystem):
         latency = float(config.pipeline.latency_s)
         if not (math.isfinite(latency) and latency >= 0):
             raise ValueError(f"perception.pipeline.latency_s must be >= 0, got {latency}")
-        p = float(config.drop_probability)
-        if not 0.0 <= p <= 1.0:
-            raise ValueError(f"perception.drop_probability must lie in [0, 1], got {p}")
         self._config = config
         self._cameras = cameras
         self._fps = rates.pop()
         self._period = 1.0 / self._fps
         self._latency = latency
-        self._drop_probability = p
-        self._windows = FaultWindows.FromConfig(config)
+        self._windows = FaultWindows.FromConfig(config)  # all validated; used: latency_spikes
         self._evaluation = evaluation
         self._radii = np.asarray(evaluation.spheres.radii, float)
         self._nq = evaluation.nq
@@ -334,21 +345,24 @@ class CameraPerception(LeafSystem):
         self._gate = float(config.tracker.gate_m)
         self._growth = float(config.tracker.unseen_growth_m_s)
         self._contain_tol = float(config.pipeline.radius_margin_m + config.pipeline.voxel_size_m)
-        self._warmup = math.ceil(latency * self._fps - 1e-9) + 1
-        self._intrinsics, self._pipelines = [], []
+        self._warmup = WarmupFrameCount(config)
+        self._pipelines = []
         for camera in cameras:
             if camera.name not in backgrounds or not len(backgrounds[camera.name]):
                 raise ValueError(f"camera {camera.name!r} has no background frames")
-            intrinsics = CameraIntrinsicsOf(camera)
-            pipeline = DepthPipeline(intrinsics, CameraPoseOf(camera), config.pipeline, camera)
+            pipeline = DepthPipeline(CameraIntrinsicsOf(camera), CameraPoseOf(camera),
+                                     config.pipeline, camera)
             pipeline.set_background(backgrounds[camera.name])
-            self._intrinsics.append(intrinsics)
             self._pipelines.append(pipeline)
 
-        self.depth_inputs = [
-            self.DeclareAbstractInputPort(f"depth_image_{c.name}",
-                                          AbstractValue.Make(ImageDepth32F(c.width, c.height)))
-            for c in cameras]
+        self.image_inputs, self.frame_time_inputs, self.warmup_inputs = [], [], []
+        for c in cameras:
+            image, frame_time, warmup = CameraPortNames(c.name)
+            self.image_inputs.append(self.DeclareAbstractInputPort(
+                image, AbstractValue.Make(ImageDepth32F(c.width, c.height))))
+            self.frame_time_inputs.append(self.DeclareVectorInputPort(frame_time, 1))
+            self.warmup_inputs.append(self.DeclareAbstractInputPort(
+                warmup, AbstractValue.Make(())))
         self.measured_state_input = self.DeclareVectorInputPort(
             "measured_state", evaluation.nq + evaluation.nv)
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(CameraState()))
@@ -372,8 +386,13 @@ class CameraPerception(LeafSystem):
 
     @property
     def warmup_frames(self) -> int:
-        """Frames processed before t = 0 (module docstring)."""
+        """Frames processed before t = 0 (module docstring): ``WarmupFrameCount``."""
         return self._warmup
+
+    def camera_ports(self, name: str) -> tuple:
+        """(depth image, frame time, warm-up frames) input ports of the camera ``name``."""
+        i = [c.name for c in self._cameras].index(name)
+        return self.image_inputs[i], self.frame_time_inputs[i], self.warmup_inputs[i]
 
     def get_state(self, context) -> CameraState:
         return context.get_abstract_state(self._state_index).get_value()
@@ -413,43 +432,29 @@ class CameraPerception(LeafSystem):
     def _tick(self, t: float) -> int:
         return math.floor(t * self._fps + 1e-6)
 
-    def _dropped(self, tick: int, camera: int, t: float) -> bool:
-        if self._windows.holds("dropouts", t):
-            return True
-        if self._drop_probability <= 0.0:
-            return False
-        rng = np.random.default_rng([int(self._config.seed), tick + self._warmup, 1 + camera])
-        return bool(rng.random() < self._drop_probability)
+    def _process(self, old: CameraState, tick: int, t: float, q, frames,
+                 start: float) -> CameraState:
+        """One frame at tick (time t): the module docstring's steps, the tracker, the log.
 
-    def _camera_frame(self, i: int, raw, tick: int, t: float, last):
-        """Camera i's frame at tick (None: dropped), after the fault injection."""
-        camera = self._cameras[i]
-        if self._dropped(tick, i, t):
-            return None
-        if last is not None and self._windows.holds("frozen", t):
-            return last
-        if self._windows.holds("zero_frames", t):
-            return np.zeros(self._intrinsics[i].shape, np.float32)
-        frame = apply_stereo_noise(raw(), self._intrinsics[i], camera.noise,
-                                   tick + self._warmup, camera.min_depth_m, camera.max_depth_m)
-        if self._windows.holds("invalid", t):
-            frame[::7, ::5] = np.nan
-            frame[3::7, 2::5] = np.inf
-        return frame
-
-    def _process(self, old: CameraState, tick: int, t: float, q, raw_images) -> CameraState:
-        """One frame at tick (time t): the module docstring's steps, the tracker, the log."""
-        start = time.perf_counter()
-        last = list(old.last_frames) or [None] * len(self._cameras)
+        ``frames``: per camera, its new frame as (capture time, float32 (H, W) depth), or
+        None (no new frame: "dropped"); ``start``: the update's perf_counter at its start."""
+        n = len(self._cameras)
+        last = list(old.last_frames) or [None] * n
+        times = list(old.frame_times) or [NO_FRAME_TIME] * n
+        new = [f[0] for f in frames if f is not None]
+        stamp = min(new) if new else t  # the frame's oldest capture time (the tick's time)
+        if not stamp > old.tracker.stamp:  # cameras whose clocks disagree: never backwards
+            stamp = t
+        t = stamp
         statuses, detections, clouds = [], [], []
         centres = None
         if np.isfinite(q).all():
             centres = self._evaluation.robot_sphere_centres(q)
-        for i in range(len(self._cameras)):
-            frame = self._camera_frame(i, raw_images[i], tick, t, last[i])
-            if frame is None:
+        for i in range(n):
+            if frames[i] is None:
                 statuses.append("dropped")
                 continue
+            times[i], frame = frames[i]
             repeated = last[i] is not None and np.array_equal(frame, last[i])
             last[i] = frame
             if centres is None:
@@ -486,8 +491,8 @@ class CameraPerception(LeafSystem):
             held=usable and not used, num_detections=len(detections) if usable else 0,
             release_time=release, spheres=spheres if usable else None,
             q=np.array(q, float), wall_time_s=time.perf_counter() - start)
-        return CameraState(tick, queue, tracker_state, tuple(last), (old.log, record),
-                           held_tracks)
+        return CameraState(tick, queue, tracker_state, tuple(last), tuple(times),
+                           (old.log, record), held_tracks)
 
     def seen_again(self, held_tracks, seen: SphereSet, t: float) -> bool:
         """Whether something seen at time t is where a held (lost) person may be by now:
@@ -541,44 +546,67 @@ class CameraPerception(LeafSystem):
         """Drops the deliveries older than the one delivered at ``now`` (never needed again)."""
         return queue[max(self._delivered_index(queue, now), 0):]
 
-    def _images(self, context):
-        """Per camera, a function rendering its raw depth image (only when called)."""
-        def render(port):
-            return lambda: np.array(port.Eval(context).data, np.float32)[:, :, 0]
-        return [render(port) for port in self.depth_inputs]
+    def _frames(self, context, old: CameraState):
+        """Per camera, its new frame on the input ports as (capture time, depth), or None
+        when its capture time is not after the last one seen (no new frame)."""
+        times = old.frame_times or (NO_FRAME_TIME,) * len(self._cameras)
+        frames = []
+        for image_port, time_port, last in zip(self.image_inputs, self.frame_time_inputs,
+                                               times, strict=True):
+            captured = float(time_port.Eval(context)[0])
+            if not captured > last:
+                frames.append(None)
+                continue
+            image = image_port.Eval(context)
+            frames.append((captured, np.array(image.data, np.float32)[:, :, 0]))
+        return frames
+
+    def _warmup_frames(self, context):
+        """Per camera, the frames delivered before t = 0 and the one at t = 0 (capture
+        time, depth), oldest first."""
+        out = []
+        for port, now in zip(self.warmup_inputs, self._frames(context, CameraState()),
+                             strict=True):
+            early = port.Eval(context) if port.HasValue(context) else ()
+            frames = [(f.time, f.depth) for f in early]
+            if now is not None and (not frames or now[0] > frames[-1][0]):
+                frames.append(now)
+            out.append(frames)
+        return out
 
     def _measured_q(self, context):
         return np.array(self.measured_state_input.Eval(context)[: self._nq], float)
 
     def _initialize(self, context, state):
-        """Warm-up frames at ticks -W .. -1 from one render at t = 0, then tick 0."""
+        """The warm-up: ticks -W .. 0, each with the newest frame the camera had delivered
+        by then (``<name>.warmup_frames``, then the frame on the input at t = 0)."""
         if context.get_time() != 0.0:  # initialised later: no warm-up (the world moves)
             return self._on_tick(context, state)
-        images = self._images(context)
-        cached = [None] * len(images)
-
-        def once(i):
-            def get():
-                if cached[i] is None:
-                    cached[i] = images[i]()
-                return cached[i]
-            return get
-
-        raw = [once(i) for i in range(len(images))]
+        start = time.perf_counter()
+        delivered = self._warmup_frames(context)
         q = self._measured_q(context)
         s = CameraState()
         for tick in range(-self._warmup, 1):
-            s = self._process(s, tick, tick * self._period, q, raw)
+            t = tick * self._period
+            times = s.frame_times or (NO_FRAME_TIME,) * len(self._cameras)
+            frames = []
+            for camera_frames, last in zip(delivered, times, strict=True):
+                shown = [f for f in camera_frames if f[0] <= t + TIME_TOLERANCE_S]
+                frames.append(shown[-1] if shown and shown[-1][0] > last else None)
+            s = self._process(s, tick, t, q, frames, start)
+            start = time.perf_counter()
         state.get_mutable_abstract_state(self._state_index).set_value(s)
         return EventStatus.Succeeded()
 
     def _on_tick(self, context, state):
+        start = time.perf_counter()
         t = context.get_time()
         old = self.get_state(context)
         tick = self._tick(t)
         if old.tick is not None and tick <= old.tick:
             return EventStatus.DidNothing()
-        new = self._process(old, tick, t, self._measured_q(context), self._images(context))
+        new = self._process(old, tick, t, self._measured_q(context),
+                            self._frames(context, old), start)
         state.get_mutable_abstract_state(self._state_index).set_value(new)
         return EventStatus.Succeeded()
 
@@ -603,18 +631,22 @@ class CameraPerception(LeafSystem):
 DISPLAYED_SPHERES_PER_OBSTACLE = 200
 
 
-def AddCameraPerception(builder, scenario, scene_graph, evaluation, measured_state_port,
+def AddCameraPerception(builder, scenario, evaluation, measured_state_port, image_ports,
                         q_lower, q_upper) -> CameraPerception:
-    """The cameras of ``scenario.perception`` (``AddDepthCameras``) and a ``CameraPerception``
-    named "perception" reading them, in ``builder``.
+    """A ``CameraPerception`` named "perception" reading the cameras' ports, in ``builder``.
 
-    The background frames are captured first (``CaptureBackgrounds``: the world without
+    ``image_ports``: port name -> output port, with ``<name>.depth_image`` and
+    ``<name>.frame_time`` of every camera of ``scenario.perception`` and, optionally,
+    ``<name>.warmup_frames`` (``AddCameraSensors``' result, or a station's exported ports of
+    those names). ``measured_state_port`` (the arm's [q; v]) feeds the self-filter. The
+    background frames are captured first (``CaptureBackgrounds``: the scenario's world without
     people); the reach zone is ``ArmReachZone(evaluation, q_lower, q_upper,
-    scenario.safety.d_max)``. ``measured_state_port`` (the arm's [q; v]) feeds the self-filter.
-    The people must be registered with ``scene_graph`` (``HumanBodies(..., scene_graph)``) for
-    the cameras to see them.
+    scenario.safety.d_max)``. Nothing here renders or reads the SceneGraph of the run.
+
+    Raises:
+        ValueError: a camera's depth image or frame time port missing from ``image_ports``.
     """
-    from drake_safety.perception.depth_camera import AddDepthCameras, CaptureBackgrounds
+    from drake_safety.perception.depth_camera import CaptureBackgrounds
 
     config = scenario.perception
     backgrounds = CaptureBackgrounds(scenario)
@@ -622,8 +654,14 @@ def AddCameraPerception(builder, scenario, scene_graph, evaluation, measured_sta
     perception = CameraPerception(config, evaluation, backgrounds, zone)
     perception.set_name("perception")
     builder.AddSystem(perception)
-    for sensor, port in zip(AddDepthCameras(builder, scene_graph, config.cameras),
-                            perception.depth_inputs, strict=True):
-        builder.Connect(sensor.depth_image_32F_output_port(), port)
+    for camera in config.cameras:
+        names = CameraPortNames(camera.name)
+        for name, port, required in zip(names, perception.camera_ports(camera.name),
+                                        (True, True, False), strict=True):
+            if name in image_ports:
+                builder.Connect(image_ports[name], port)
+            elif required:
+                raise ValueError(f"AddCameraPerception: no port {name!r} in image_ports "
+                                 f"(has {sorted(image_ports)})")
     builder.Connect(measured_state_port, perception.measured_state_input)
     return perception
