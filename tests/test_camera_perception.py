@@ -1,9 +1,12 @@
-"""The depth cameras (VTK) and CameraPerception (depth images -> tracked spheres, faults).
+"""The depth cameras (VTK), their sensor model (DepthCameraSensor: noise and faults) and
+CameraPerception (depth images -> tracked spheres).
 
 The CameraPerception tests feed it analytic depth images: a test LeafSystem ray-casts a moving
 sphere (the "person"), the planar arm's spheres at its measured state and a wall, so every
 expected value (where the person is, what the camera sees, when a frame is delivered) is known
-independently of the renderer and the pipeline.
+independently of the renderer and the pipeline. The synthetic render goes through the
+sensor model (the station side) into the perception (the controller side), as the VTK
+render does in the diagram; the sensor model and the perception are also tested alone.
 """
 
 from __future__ import annotations
@@ -46,6 +49,12 @@ from drake_safety.systems.camera_perception import (
     ArmReachZone,
     CameraPerception,
     ReachZone,
+)
+from drake_safety.systems.depth_camera_sensor import (
+    NO_FRAME_TIME,
+    CameraFrame,
+    CameraPortNames,
+    DepthCameraSensor,
 )
 from drake_safety.systems.human_bodies import HUMAN_RENDER_LABEL_BASE, HumanBodies
 from drake_safety.systems.sphere_perception import NO_SAMPLE_STAMP
@@ -132,18 +141,34 @@ def _background():
                           for i in range(5)]}
 
 
+def _add_camera(builder, config, render):
+    """The sensor model of config's camera 0 reading ``render`` (an ImageDepth32F port) and
+    connected to ``perception`` later: returns the sensor."""
+    sensor = builder.AddSystem(DepthCameraSensor(config, 0))
+    builder.Connect(render, sensor.rendered_depth_input)
+    return sensor
+
+
+def _connect(builder, sensor, perception):
+    for output, name in zip((sensor.depth_image_output, sensor.frame_time_output,
+                             sensor.warmup_frames_output), CameraPortNames(CAMERA.name),
+                            strict=True):
+        builder.Connect(output, perception.GetInputPort(name))
+
+
 def _run(evaluation, config, path, until, zone="arm"):
-    """Simulates the synthetic camera + CameraPerception (arm at q = 0) to ``until``; returns
-    (system, its context, the simulator)."""
+    """Simulates the synthetic camera + its sensor model + CameraPerception (arm at q = 0) to
+    ``until``; returns (system, its context, the simulator)."""
     builder = DiagramBuilder()
     q0 = np.zeros(evaluation.nq)
     if zone == "arm":
         zone = ArmReachZone(evaluation, -np.pi * np.ones(3), np.pi * np.ones(3), TABLE1.d_max)
     camera = builder.AddSystem(SyntheticDepthCamera(
         CAMERA, path, evaluation.robot_sphere_centres(q0), evaluation.spheres.radii))
+    sensor = _add_camera(builder, config, camera.get_output_port())
     perception = builder.AddSystem(CameraPerception(config, evaluation, _background(), zone))
     state = builder.AddSystem(ConstantVectorSource(np.zeros(evaluation.nq + evaluation.nv)))
-    builder.Connect(camera.get_output_port(), perception.depth_inputs[0])
+    _connect(builder, sensor, perception)
     builder.Connect(state.get_output_port(), perception.measured_state_input)
     diagram = builder.Build()
     simulator = Simulator(diagram)
@@ -572,9 +597,10 @@ def test_without_a_reach_zone_every_lost_track_holds(evaluation):
 def test_a_non_finite_measured_state_is_an_invalid_frame(evaluation):
     builder = DiagramBuilder()
     camera = builder.AddSystem(SyntheticDepthCamera(CAMERA, _still, [], []))
+    sensor = _add_camera(builder, _config(), camera.get_output_port())
     perception = builder.AddSystem(CameraPerception(_config(), evaluation, _background()))
     state = builder.AddSystem(ConstantVectorSource(np.full(6, np.nan)))
-    builder.Connect(camera.get_output_port(), perception.depth_inputs[0])
+    _connect(builder, sensor, perception)
     builder.Connect(state.get_output_port(), perception.measured_state_input)
     simulator = Simulator(builder.Build())
     simulator.Initialize()
@@ -599,8 +625,12 @@ def test_rejects_bad_configurations(evaluation):
         CameraPerception(_config(frozen=[[0.5, 0.2]]), evaluation, background)
     with pytest.raises(ValueError, match="latency_spikes"):
         CameraPerception(_config(latency_spikes=[[0.1, 0.2]]), evaluation, background)
-    with pytest.raises(ValueError, match="drop_probability"):
-        CameraPerception(_config(drop_probability=1.5), evaluation, background)
+    with pytest.raises(ValueError, match="drop_probability"):  # the sensor model's
+        DepthCameraSensor(_config(drop_probability=1.5), 0)
+    with pytest.raises(ValueError, match="frozen"):
+        DepthCameraSensor(_config(frozen=[[0.5, 0.2]]), 0)
+    with pytest.raises(ValueError, match="camera_index"):
+        DepthCameraSensor(_config(), 1)
 
 
 # ------------------------------------------------------------------ the Meshcat point cloud
@@ -671,3 +701,177 @@ def test_a_person_lost_during_a_dropout_near_the_arm_still_holds_the_output(eval
     assert after and all(r.status == "ok" and r.held and not r.used for r in after)
     spheres = perception.perceived_spheres_output.Eval(context)
     assert spheres.stamp < 0.5  # stale: the safety planner stops the arm
+
+
+# ------------------------------------- the sensor model alone (the station side of a camera)
+
+
+def _sensor_run(config, until):
+    """The synthetic camera (the person still at HOME, no arm) and its sensor model alone:
+    (sensor, simulator)."""
+    builder = DiagramBuilder()
+    camera = builder.AddSystem(SyntheticDepthCamera(CAMERA, _still, [], []))
+    sensor = _add_camera(builder, config, camera.get_output_port())
+    simulator = Simulator(builder.Build())
+    simulator.Initialize()
+    if until > 0:
+        simulator.AdvanceTo(until)
+    return sensor, simulator
+
+
+def _delivered(sensor, simulator, ticks):
+    """(capture time, depth) on the sensor's outputs just after each tick."""
+    out = []
+    for k in ticks:
+        simulator.AdvanceTo(k / FPS + 0.002)
+        context = sensor.GetMyContextFromRoot(simulator.get_context())
+        image = sensor.depth_image_output.Eval(context)
+        out.append((sensor.frame_time_output.Eval(context)[0],
+                    np.array(image.data, np.float32)[:, :, 0]))
+    return out
+
+
+def test_the_sensor_model_delivers_its_faults_in_the_image():
+    config = _config(dropouts=[[0.3, 0.4]], frozen=[[0.5, 0.6]], invalid=[[0.7, 0.8]],
+                     zero_frames=[[0.9, 1.0]])
+    sensor, simulator = _sensor_run(config, 0.0)
+    assert sensor.depth_image_output.get_name() == "synthetic.depth_image"
+    frames = dict(zip(range(0, 33), _delivered(sensor, simulator, range(0, 33)), strict=True))
+
+    def window(k, a, b):
+        return a - 1e-9 <= k / FPS < b - 1e-9
+
+    for k, (stamp, depth) in frames.items():
+        if window(k, 0.3, 0.4):  # dropped: no new frame, the last one (of tick 8) stays
+            assert stamp == pytest.approx(8 / FPS) and np.array_equal(depth, frames[8][1])
+            continue
+        assert stamp == pytest.approx(k / FPS, abs=1e-12)
+        if window(k, 0.5, 0.6):  # frozen: the last frame (of tick 14) again, a new time
+            assert np.array_equal(depth, frames[14][1])
+        elif window(k, 0.7, 0.8):  # invalid: NaN and +inf pixels
+            assert np.isnan(depth[::7, ::5]).all() and np.isposinf(depth[3::7, 2::5]).all()
+        elif window(k, 0.9, 1.0):
+            assert not depth.any()
+        else:  # a live camera: finite, the person in view, fresh noise in every frame
+            assert np.isfinite(depth).all() and (depth > 0).mean() > 0.9
+            assert k == 0 or not np.array_equal(depth, frames[k - 1][1])
+    # The noise of tick k is frame index k + W (W = 4 warm-up frames), as the background's
+    # model: the image is the stereo noise of the render and nothing else.
+    k = CameraIntrinsics.FromFov(CAMERA.width, CAMERA.height, CAMERA.fov_y_deg)
+    clean = _ray_cast(CAMERA, [(HOME, PERSON_RADIUS)])
+    np.testing.assert_array_equal(frames[3][1], apply_stereo_noise(
+        clean, k, CAMERA.noise, 3 + 4, CAMERA.min_depth_m, CAMERA.max_depth_m))
+
+
+def test_the_sensor_model_warms_up_and_a_same_time_reader_sees_the_new_frame():
+    sensor, simulator = _sensor_run(_config(dropouts=[[-2.5 / FPS, -1.5 / FPS]]), 0.0)
+    context = sensor.GetMyContextFromRoot(simulator.get_context())
+    warmup = sensor.warmup_frames_output.Eval(context)
+    # W = 4 frames before t = 0, of the scene at t = 0; the one of tick -2 was dropped.
+    assert sensor.warmup_frames == 4
+    assert [f.time for f in warmup] == pytest.approx([-4 / FPS, -3 / FPS, -1 / FPS])
+    assert all(isinstance(f, CameraFrame) and not f.depth.flags.writeable for f in warmup)
+    assert sensor.frame_time_output.Eval(context)[0] == 0.0
+    simulator.AdvanceTo(0.2 + 0.002)
+    # At tick 7's time, before the tick's update, the output already is the frame of tick 7
+    # (a consumer's update at that tick reads it), made from the render at that time.
+    at_tick = simulator.get_context().Clone()
+    at_tick.SetTime(7 / FPS)
+    own = sensor.GetMyContextFromRoot(at_tick)
+    assert sensor.get_state(own).tick == 6
+    assert sensor.frame_time_output.Eval(own)[0] == 7 / FPS
+    before = sensor.frame_time_output.Eval(sensor.GetMyContextFromRoot(
+        simulator.get_context()))[0]
+    assert before == 6 / FPS
+    # A camera that has not delivered yet: no frame time.
+    config = _config(dropouts=[[0.0, 1.0]])
+    dropped = DepthCameraSensor(config, 0)
+    c = dropped.CreateDefaultContext()
+    dropped.rendered_depth_input.FixValue(c, ImageDepth32F(CAMERA.width, CAMERA.height))
+    c.SetTime(0.5)
+    assert dropped.frame_time_output.Eval(c)[0] == NO_FRAME_TIME
+
+
+# ------------------------------ the perception alone: images on its ports, no SceneGraph
+
+
+def _image(depth):
+    image = ImageDepth32F(CAMERA.width, CAMERA.height)
+    image.mutable_data[:, :, 0] = depth
+    return image
+
+
+def test_the_perception_runs_from_images_on_its_ports(evaluation):
+    """CameraPerception alone, its inputs fixed (no camera, no renderer, no SceneGraph): the
+    warm-up frames and the frame at t = 0 make the output fresh at t = 0; a frame is new
+    when its capture time advances, a repeated time is a dropped frame, a repeated content a
+    frozen one; the spheres cover the person the images show."""
+    perception = CameraPerception(_config(), evaluation, _background())
+    image_port, time_port, warmup_port = perception.camera_ports(CAMERA.name)
+    context = perception.CreateDefaultContext()
+    perception.measured_state_input.FixValue(context, np.zeros(evaluation.nq + evaluation.nv))
+    k = CameraIntrinsics.FromFov(CAMERA.width, CAMERA.height, CAMERA.fov_y_deg)
+    robot = list(zip(evaluation.robot_sphere_centres(np.zeros(3)), evaluation.spheres.radii,
+                     strict=True))
+    clean = _ray_cast(CAMERA, robot + [(HOME, PERSON_RADIUS)])
+
+    def noisy(i):
+        return apply_stereo_noise(clean, k, CAMERA.noise, i, CAMERA.min_depth_m,
+                                  CAMERA.max_depth_m)
+
+    def show(t, depth):
+        time_port.FixValue(context, [t])
+        image_port.FixValue(context, _image(depth))
+
+    warmup_port.FixValue(context, tuple(CameraFrame(-j / FPS, noisy(4 - j))
+                                        for j in (4, 3, 2, 1)))
+    show(0.0, noisy(4))
+    perception.ExecuteInitializationEvents(context)
+    first = perception.perceived_spheres_output.Eval(context)
+    assert first.stamp == pytest.approx(-3 / FPS)  # fresh at t = 0: latency old
+    gap = np.linalg.norm(first.p_WC - HOME, axis=1) - first.radii
+    assert len(first) and gap.min() < 0 and np.linalg.norm(first.p_WC - HOME, axis=1).max() < 0.5
+
+    def tick(j, t_frame=None, depth=None):
+        context.SetTime(j / FPS)
+        if t_frame is not None:
+            show(t_frame, depth)
+        perception.ExecuteForcedEvents(context)
+        return perception.frame_log(context)[-1]
+
+    assert tick(1, 1 / FPS, noisy(5)).status == "ok"
+    same_time = tick(2)  # the inputs still show the frame of tick 1: no new frame
+    assert same_time.status == "dropped" and not same_time.used
+    frozen = tick(3, 3 / FPS, noisy(5))  # a new time, the content of tick 1's frame
+    assert frozen.status == "frozen" and not frozen.used
+    broken = noisy(6)
+    broken[::7, ::5] = np.nan
+    assert tick(4, 4 / FPS, broken).status == "invalid"
+    record = tick(5, 5 / FPS, noisy(7))
+    assert record.status == "ok" and record.used and record.stamp == 5 / FPS
+    assert record.release_time == pytest.approx(5 / FPS + LATENCY)
+    assert [r.status for r in perception.frame_log(context)][:5] == ["ok"] * 5
+    counts = perception.frame_counts(context)
+    assert counts["frames"] == 5 + 5 and counts["dropped"] == counts["frozen"] == 1
+    context.SetTime(5 / FPS + LATENCY)
+    assert perception.perceived_spheres_output.Eval(context).stamp == 5 / FPS
+
+
+def test_without_warm_up_frames_the_perception_starts_stale(evaluation):
+    """A real camera has no warm-up port: the initialization sees only the frame at t = 0,
+    the ticks before it had none (dropped), and the output is stale until it is latency
+    old."""
+    perception = CameraPerception(_config(), evaluation, _background())
+    image_port, time_port, _ = perception.camera_ports(CAMERA.name)
+    context = perception.CreateDefaultContext()
+    perception.measured_state_input.FixValue(context, np.zeros(evaluation.nq + evaluation.nv))
+    k = CameraIntrinsics.FromFov(CAMERA.width, CAMERA.height, CAMERA.fov_y_deg)
+    time_port.FixValue(context, [0.0])
+    image_port.FixValue(context, _image(apply_stereo_noise(
+        _ray_cast(CAMERA, [(HOME, PERSON_RADIUS)]), k, CAMERA.noise, 0, CAMERA.min_depth_m,
+        CAMERA.max_depth_m)))
+    perception.ExecuteInitializationEvents(context)
+    assert [r.status for r in perception.frame_log(context)] == ["dropped"] * 4 + ["ok"]
+    assert perception.perceived_spheres_output.Eval(context).stamp == NO_SAMPLE_STAMP
+    context.SetTime(LATENCY)
+    assert perception.perceived_spheres_output.Eval(context).stamp == 0.0
