@@ -5,7 +5,8 @@ for bit the same (docs/performance.md).
 
 CHECKOUT (a directory with a drake_safety package, e.g. a git worktree) is imported instead of
 this one. Prints one JSON object: scenario -> the first 12 hex digits of a SHA-1 over the
-sorted log names and their arrays' bytes (``RunResult.log``).
+sorted log names and their arrays' bytes (``RunResult.log``), less the wall-clock logs
+(``WALL_CLOCK_LOGS``: a camera run's ``frame_wall_time`` differs between any two runs).
 """
 
 from __future__ import annotations
@@ -17,6 +18,9 @@ import pathlib
 import sys
 
 DEFAULT_SCENARIOS = ("planar_clear", "planar_blocked", "crs_two_people", "crs_singularity")
+
+#: Logs of wall-clock times, never the same twice: left out of the digest.
+WALL_CLOCK_LOGS = ("frame_wall_time",)
 
 
 def main(argv=None) -> int:
@@ -38,7 +42,7 @@ def main(argv=None) -> int:
     for name in args.scenarios or DEFAULT_SCENARIOS:
         log = SimulateScenario(LoadScenario(name), duration=args.duration).log
         digest = hashlib.sha1()
-        for key in sorted(log):
+        for key in sorted(set(log) - set(WALL_CLOCK_LOGS)):
             digest.update(key.encode())
             digest.update(np.ascontiguousarray(log[key]).tobytes())
         out[name] = digest.hexdigest()[:12]
