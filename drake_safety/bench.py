@@ -41,8 +41,10 @@ Sections (keys of the JSON ``run_benchmarks`` returns; ``format_table`` prints t
   2 obstacle spheres: the call's fixed cost), to set against ``safety_tick``'s in-simulator
   ``evaluate_mean_us``.
 * ``camera``: the depth-camera pipeline's cost per frame (``CAMERA_SCENARIOS`` headless: the
-  wall time of each ``CameraPerception`` update, i.e. render, stereo noise, depth pipeline and
-  tracker, from the frame log), the spheres it delivers and the run's real-time factor.
+  wall time of each ``CameraPerception`` update, i.e. depth pipeline and tracker, from the
+  frame log; since issue #16 the render and the stereo noise are the sensor model's update,
+  ``DepthCameraSensor``, and not in it), the spheres it delivers and the run's real-time
+  factor.
 
 The machines this runs on are shared and noisy: comparisons are ratios of timings taken back
 to back in the same process; nothing here is asserted in the tests.

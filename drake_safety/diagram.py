@@ -35,8 +35,11 @@ obstacle_region (body region of each obstacle's worst point), min_perceived_dist
 replan_request, plan_answer, human_positions, effort, perceived_spheres, true_spheres,
 measured_report, commanded_report, query_object; with ``perception.kind: camera`` also
 point_cloud (CameraPerception's decimated foreground points). The camera kind replaces
-SpherePerception by depth cameras (RgbdSensor, VTK) and CameraPerception (its robot
-self-filter reads the measured state); HumanBodies then always registers its geometry.
+SpherePerception by depth cameras (``AddCameraSensors``: RgbdSensor, VTK, and the sensor
+model DepthCameraSensor: noise and faults -> ``<camera>.depth_image`` and
+``<camera>.frame_time``) and CameraPerception reading only those images, their capture times
+and the measured state (``AddCameraPerception``); HumanBodies then always registers its
+geometry.
 """
 
 from __future__ import annotations

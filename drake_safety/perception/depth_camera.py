@@ -8,10 +8,12 @@ optical axis, +Cx right, +Cy down; the sensor body B is C, X_BC = I). Its image 
 ``CameraIntrinsics.FromFov``) and reports depth in ``[min_depth_m, max_depth_m]`` (0 nearer,
 +inf farther or nothing hit).
 
-The sensors render when their ``depth_image_32f`` port is evaluated: ``CameraPerception``
-samples them by its periodic update at ``fps``, so each camera renders once per frame and the
-frame's capture time is that update's time (an ``RgbdSensorDiscrete`` would add a zero-order
-hold whose sample a same-time consumer sees one period late).
+The sensors render when their ``depth_image_32f`` port is evaluated: the camera's sensor
+model (``DepthCameraSensor``, systems/depth_camera_sensor.py: the stereo noise and the faults)
+evaluates it at its ticks at ``fps``, only for a frame that needs a render, so each camera
+renders at most once per frame and the frame's capture time is the tick's time (an
+``RgbdSensorDiscrete`` would add a zero-order hold whose sample a same-time consumer sees one
+period late).
 
 What a camera sees: every geometry with a perception role. MultibodyPlant gives the visual
 geometry of the models (the arm, the pedestal, the table) illustration and perception roles;

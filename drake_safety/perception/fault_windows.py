@@ -2,8 +2,9 @@
 
 ``dropouts``, ``frozen``, ``invalid`` and ``zero_frames`` are [start, end) windows [s];
 ``latency_spikes`` are [start, end, extra_s] (a sample taken in the window is delivered
-extra_s later). ``SpherePerception`` and ``CameraPerception`` read them through one
-``FaultWindows``, with one tolerance against event-time round-off.
+extra_s later). ``SpherePerception``, ``DepthCameraSensor`` (the camera's faults) and
+``CameraPerception`` (its latency spikes) read them through one ``FaultWindows``, with one
+tolerance against event-time round-off.
 """
 
 from __future__ import annotations

@@ -1,19 +1,23 @@
-"""CameraPerception: depth cameras -> tracked person spheres for the safety system (issue #9).
+"""CameraPerception: depth images -> tracked person spheres for the safety system (issue #9).
 
 The camera counterpart of ``SpherePerception``, with the same output contract: the newest
 processed frame at least its latency old, stamped with the frame's capture time; before any
 frame is that old, an empty ``SphereSet`` stamped ``NO_SAMPLE_STAMP`` (stale).
 
+The controller side of the camera (issue #16): it reads, per camera, a depth image and its
+capture time (``<name>.depth_image``, ``<name>.frame_time``) and the measured arm state, and
+nothing else; it never renders or reads a SceneGraph. The world side, the camera itself (the
+render, the stereo noise and the fault injection: dropped, frozen, invalid and zero frames),
+is ``DepthCameraSensor`` (systems/depth_camera_sensor.py) in simulation, or a real camera's
+images over LCM.
+
 One frame, at every tick of the cameras' rate (a periodic unrestricted update; all cameras
 share one ``fps``), for each camera:
 
-1. Fault injection (``PerceptionConfig``): inside a ``dropouts`` window, or with probability
-   ``drop_probability`` (``np.random.default_rng([seed, frame_index, 1 + camera])``), the frame
-   is lost ("dropped"; nothing is rendered). Otherwise the camera renders (``RgbdSensor``,
-   depth_camera.py) and ``apply_stereo_noise`` makes the stereo frame (frame index = the
-   tick + the warm-up count, below). Inside a ``frozen`` window the camera repeats its last
-   frame instead; inside an ``invalid`` window NaN and +inf are written into the frame (a grid
-   of pixels); inside a ``zero_frames`` window the frame is all zeros.
+1. A camera's frame is new when its capture time is later than the last one seen; otherwise
+   the camera gave nothing new ("dropped": the camera lost the frame, or it is late). The
+   frame's stamp is its cameras' oldest capture time (the tick's time in simulation; the
+   tick's time if that would not be after the last frame's stamp, or no camera gave a frame).
 2. ``DepthPipeline.process`` with the robot's spheres at the measured state (the same
    ``DangerEvaluation.robot_sphere_centres`` the safety system uses): "invalid" (NaN/inf) and
    "empty" (no return at all) frames are no data. A frame equal, bit for bit, to the camera's
@@ -25,7 +29,8 @@ The frame is used when every camera gave data: their detections go to one
 ``PersonTracker(per_sphere_velocity=False)`` update (Kalman-filter velocities on each track's
 centroid, never the simulator's truth) and the tracker's spheres, stamped with the capture
 time, enter the delivery queue, released ``pipeline.latency_s`` (+ the ``latency_spikes``
-extra of a frame captured inside a spike window) after capture. Otherwise the tracker only
+extra of a frame captured inside a spike window: a fault injected here, on the delivery of
+the frame's spheres, not on the image) after capture. Otherwise the tracker only
 predicts (unseen tracks grow) and nothing new is delivered: the output goes stale, and the
 safety planner stops the arm once it is older than ``perception.stale_timeout_s``. Any camera
 without data makes the whole frame unused (a camera's failure is never hidden by another's
@@ -52,11 +57,13 @@ outside the zone is dropped. Without a zone every lost track holds (the conserva
 default). The grown spheres decide because they are where the person may be by now: with the
 defaults (1 s, 2 m/s) a track lost within about 2 m of the zone holds.
 
-Warm-up: the camera runs before the simulation starts. The world is at rest before t = 0 (the
-arm at its initial state, people and obstacles hold still before their first keyframe), so a
-frame captured at t < 0 shows the scene at t = 0: the initialization event processes frames at
-ticks -W .. 0, W = ceil(latency fps) + 1, from one render of the scene at t = 0, and the
-output is fresh at t = 0 instead of a fault at every start.
+Warm-up: the camera runs before the simulation starts (``DepthCameraSensor``: the frames of
+ticks -W .. -1, W = ceil(latency fps) + 1, show the scene at t = 0). The initialization event
+processes ticks -W .. 0, each with the newest frame the camera had delivered by then (the
+``<name>.warmup_frames`` input, then the frame on the image input at t = 0), so the output is
+fresh at t = 0 instead of a fault at every start. Without that input (a real camera) the
+ticks before t = 0 have no frame (dropped) and the output is stale until the first frame is
+latency old.
 
 Timing (``SpherePerception``'s): a frame captured at tick t_k enters the state by the update
 at t_k; it is delivered at t_k + latency (+ spike). The delivered frame's age at time t is in
@@ -67,6 +74,10 @@ stops the arm; the camera scenarios derive their value in their files).
 Every frame is logged (``frame_log``: capture time, status, used or held, detections, the
 delivered spheres, the measured q, the update's wall time) and counted (``frame_counts``: the
 ``perception_frames`` entry of summary.json).
+
+Frame statuses (``FRAME_STATUSES``) keep their meaning across the split: "dropped" is a tick
+without a new frame from some camera, "frozen" a new frame equal to that camera's last,
+"invalid" NaN/inf depth (or a non-finite measured state), "empty" no return.
 """
 
 from __future__ import annotations
@@ -219,7 +230,9 @@ class FrameRecord:
         spheres: the tracker's spheres of this frame (None unless the tracker was updated
             with data).
         q: the measured arm configuration at capture.
-        wall_time_s: wall-clock time of the whole update (render, noise, pipeline, tracker).
+        wall_time_s: wall-clock time of the update (reading the images, pipeline, tracker;
+            the render and the noise are the sensor model's, unless this update is the
+            first to evaluate its image).
     """
 
     stamp: float
