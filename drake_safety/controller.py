@@ -9,6 +9,7 @@ fixed bodies the safety step keeps clear of), so the same controller drives the 
 station (station.py) or a real arm.
 
     people.spheres --> perception (PassThrough) --perceived SphereSet--> SafetyPlanner
+      (or: <camera>.depth_image, .frame_time --> CameraPerception --> SafetyPlanner)
     <arm>.state_estimated --> SafetyPlanner, PID, feedforward (InverseDynamics)
     SafetyPlanner (the danger index, eqs 1-6 at each link's critical point; the virtual-force
          planner, eqs 7-10; the mode machine) --planner_state--> Demultiplexer (C++)
@@ -17,8 +18,10 @@ station (station.py) or a real arm.
     PID + feedforward --> Adder --> Saturation --> <arm>.torque
 
 Input ports: ``<arm>.state_estimated`` ([q; v], the arm's 2n state), ``people.spheres``
-(a ``SphereSet``; for ``perception.kind: camera`` the station's perception delivers it until
-the camera algorithm moves to this side), ``<arm>.status_ok`` (1 while the arm's status is
+(a ``SphereSet``) or, for ``perception.kind: camera``, per camera ``<camera>.depth_image``,
+``<camera>.frame_time`` and the optional ``<camera>.warmup_frames``, which the controller's
+CameraPerception (the depth pipeline and the tracker, systems/camera_perception.py) turns into
+spheres, ``<arm>.status_ok`` (1 while the arm's status is
 fresh; 0 is a fault and a controlled stop; unconnected: always fresh).
 
 Output ports: ``<arm>.desired_state`` (the safety planner's commanded [q; v], what a
@@ -27,8 +30,8 @@ and the planner's signals: commanded_state,
 planned_state, commanded_acceleration, mode, virtual_forces, status, planner_state,
 measured_summary, planned_summary, max_di_measured, max_di_planned, obstacle_di,
 obstacle_region, min_perceived_distance, replan_request, plan_answer, perceived_spheres,
-measured_report, commanded_report. ``<arm>`` is the arm's model instance name
-(``ControllerModels.arm``).
+measured_report, commanded_report (camera: also point_cloud). ``<arm>`` is the arm's model
+instance name (``ControllerModels.arm``).
 
 Everything after the safety planner is Drake's C++ (Demultiplexer, PidController,
 InverseDynamics, Adder, Saturation): the 1 kHz Python work is the safety planner (its danger
@@ -67,6 +70,8 @@ from drake_safety.planning.registry import PLANNERS
 from drake_safety.planning.task_plan import ActivePlan, TaskTrajectory
 from drake_safety.safety_step import ClearanceParams, SafetyStep
 from drake_safety.scenario import Scenario, ScenarioError, ScenarioSource, ValidateScenario
+from drake_safety.systems.camera_perception import MakeCameraPerception
+from drake_safety.systems.depth_camera_sensor import CameraPortNames
 from drake_safety.systems.replanner import Replanner
 from drake_safety.systems.safety_planner import SafetyPlanner
 from drake_safety.world import (
@@ -263,7 +268,14 @@ def MakeSafetyController(scenario: Scenario, models: ControllerModels | None = N
         system.set_name(name)
         return builder.AddSystem(system)
 
-    perception = add(PassThrough(AbstractValue.Make(SphereSet.empty())), "perception")
+    camera = scenario.perception.kind == "camera"
+    if camera:  # the depth images -> CameraPerception (its robot self-filter: the state)
+        perception = add(MakeCameraPerception(scenario, evaluation(), q_lower, q_upper),
+                         "perception")
+        perceived = perception.perceived_spheres_output
+    else:  # the station's sphere sensor delivers spheres: passed on as they are
+        perception = add(PassThrough(AbstractValue.Make(SphereSet.empty())), "perception")
+        perceived = perception.get_output_port()
     forces = VirtualForceParams(
         km=sf.km, damping=sf.damping, extra_damping=sf.extra_damping,
         activation=sf.threshold if sf.activation is None else sf.activation,
@@ -323,7 +335,6 @@ def MakeSafetyController(scenario: Scenario, models: ControllerModels | None = N
         builder.Connect(piece[f"{which}_summary"], split.get_input_port(0))
         summaries[which] = [split.get_output_port(k) for k in range(4)]
     commanded_state = piece["commanded_state"]
-    perceived = perception.get_output_port()
     state = f"{arm}.state_estimated"  # one exported input feeds every reader of it
     builder.ExportInput(safety.measured_state_input, state)
     builder.Connect(perceived, safety.obstacles_input)
@@ -343,7 +354,14 @@ def MakeSafetyController(scenario: Scenario, models: ControllerModels | None = N
         builder.Connect(zero.get_output_port(), torques.get_input_port(1))
     builder.Connect(torques.get_output_port(), limiter.get_input_port())
 
-    builder.ExportInput(perception.get_input_port(), "people.spheres")
+    if camera:
+        builder.ConnectInput(state, perception.measured_state_input)
+        for name in scenario.perception.cameras:
+            names = CameraPortNames(name.name)
+            for port_name, port in zip(names, perception.camera_ports(name.name), strict=True):
+                builder.ExportInput(port, port_name)
+    else:
+        builder.ExportInput(perception.get_input_port(), "people.spheres")
     builder.ExportInput(safety.arm_status_ok_input, f"{arm}.status_ok")
     exports = {
         f"{arm}.desired_state": commanded_state,
@@ -368,6 +386,8 @@ def MakeSafetyController(scenario: Scenario, models: ControllerModels | None = N
         "measured_report": safety.measured_report_output,
         "commanded_report": safety.commanded_report_output,
     }
+    if camera:
+        exports["point_cloud"] = perception.point_cloud_output
     for name, port in exports.items():
         builder.ExportOutput(port, name)
     diagram = builder.Build()

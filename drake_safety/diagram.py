@@ -7,6 +7,7 @@ connects them by name and exports the signals a script, notebook or logger needs
 
     station <arm>.state_estimated --> controller <arm>.state_estimated
     station people.spheres        --> controller people.spheres
+      (camera: station <camera>.depth_image, .frame_time, .warmup_frames --> controller)
     station <arm>.status_ok       --> controller <arm>.status_ok
     controller <arm>.desired_state --> station <arm>.desired_state
     controller <arm>.torque        --> station <arm>.torque
@@ -81,15 +82,14 @@ def MakeSafetySimulation(scenario: Scenario, meshcat=None) -> Diagram:
     station = builder.AddSystem(MakeSafetyStation(scenario, meshcat))
     controller = builder.AddSystem(MakeSafetyController(scenario, models))
     arm = models.arm
+    # by name: every controller input from the station's output of that name, and back
+    for i in range(controller.num_input_ports()):
+        name = controller.get_input_port(i).get_name()
+        builder.Connect(station.GetOutputPort(name), controller.get_input_port(i))
+    for i in range(station.num_input_ports()):
+        name = station.get_input_port(i).get_name()
+        builder.Connect(controller.GetOutputPort(name), station.get_input_port(i))
     state = station.GetOutputPort(f"{arm}.state_estimated")
-    builder.Connect(state, controller.GetInputPort(f"{arm}.state_estimated"))
-    builder.Connect(station.GetOutputPort("people.spheres"),
-                    controller.GetInputPort("people.spheres"))
-    builder.Connect(station.GetOutputPort(f"{arm}.status_ok"),
-                    controller.GetInputPort(f"{arm}.status_ok"))
-    for name in ("desired_state", "torque"):
-        builder.Connect(controller.GetOutputPort(f"{arm}.{name}"),
-                        station.GetInputPort(f"{arm}.{name}"))
 
     camera = scenario.perception.kind == "camera"
     if meshcat is not None:
@@ -109,13 +109,14 @@ def MakeSafetySimulation(scenario: Scenario, meshcat=None) -> Diagram:
         builder.Connect(controller.GetOutputPort("mode"), vis.GetInputPort("mode"))
         builder.Connect(state, vis.GetInputPort("state"))
         if camera:
-            builder.Connect(station.GetOutputPort("point_cloud"), vis.GetInputPort("point_cloud"))
+            builder.Connect(controller.GetOutputPort("point_cloud"),
+                            vis.GetInputPort("point_cloud"))
 
     builder.ExportOutput(state, "measured_state")
     builder.ExportOutput(controller.GetOutputPort(f"{arm}.torque"), "effort")
-    for name in CONTROLLER_EXPORTS:
+    for name in CONTROLLER_EXPORTS + (("point_cloud",) if camera else ()):
         builder.ExportOutput(controller.GetOutputPort(name), name)
-    for name in STATION_EXPORTS + (("point_cloud",) if camera else ()):
+    for name in STATION_EXPORTS:
         builder.ExportOutput(station.GetOutputPort(name), name)
     diagram = builder.Build()
     diagram.set_name(f"safety_simulation[{scenario.name}]")
@@ -152,9 +153,12 @@ def HumanBodiesOf(diagram: Diagram):
 
 
 def PerceptionOf(diagram: Diagram):
-    """The station's perception: the truth sphere sensor (SpherePerception) or the camera
-    perception (CameraPerception)."""
-    return StationOf(diagram).GetSubsystemByName("perception")
+    """The perception: the camera perception (CameraPerception, the controller's) or the
+    truth sphere sensor (SpherePerception, the station's)."""
+    station = StationOf(diagram)
+    if station.HasSubsystemNamed("sphere_sensor"):
+        return station.GetSubsystemByName("sphere_sensor")
+    return ControllerOf(diagram).GetSubsystemByName("perception")
 
 
 def SafetyPlannerOf(diagram: Diagram):

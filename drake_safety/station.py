@@ -10,6 +10,7 @@ Meshcat, the world's visualizer.
     <arm>.torque --> MultibodyPlant (the world) --> <arm>.state_estimated
     <arm>.desired_state --> PassThrough --> <arm>.state_commanded
     HumanBodies --true spheres--> SpherePerception (the sensor) --> people.spheres
+      (or: SceneGraph --> RgbdSensor --> DepthCameraSensor --> <camera>.depth_image, ...)
     HumanBodies --poses (only with Meshcat or cameras)--> SceneGraph --> MeshcatVisualizer
 
 Input ports: ``<arm>.desired_state`` (the controller's desired [q; v]; a simulated arm is torque
@@ -20,10 +21,12 @@ order). Output ports: ``<arm>.state_estimated`` ([q; v]), ``<arm>.state_commande
 hardware),
 ``people.spheres`` (a ``SphereSet`` as the sensor delivers it), and, in simulation only, the
 ground truth: ``true_spheres``, ``human_positions``, ``query_object``. ``<arm>`` is the arm's
-model instance name. With ``perception.kind: camera`` the depth cameras and the camera
-perception (systems/camera_perception.py) are in the station for now and deliver
-``people.spheres`` (plus ``point_cloud``); their algorithm moves to the controller when the
-camera's sensor model and its algorithm are separate systems.
+model instance name. With ``perception.kind: camera`` the station has depth cameras instead
+of the sphere sensor: per camera an RgbdSensor and its sensor model (DepthCameraSensor: stereo
+noise and the camera's faults, before any algorithm sees the image), with the outputs
+``<camera>.depth_image`` (ImageDepth32F [m]), ``<camera>.frame_time`` (its capture time [s])
+and, in simulation, ``<camera>.warmup_frames`` (the frames before t = 0); the perception
+algorithm is the controller's.
 """
 
 from __future__ import annotations
@@ -36,7 +39,7 @@ from pydrake.systems.primitives import ConstantVectorSource, PassThrough
 
 from drake_safety.perception.depth_camera import AddSampledPoses
 from drake_safety.scenario import Scenario, ScenarioError, ScenarioSource, ValidateScenario
-from drake_safety.systems.camera_perception import AddCameraPerception
+from drake_safety.systems.depth_camera_sensor import AddCameraSensors
 from drake_safety.systems.human_bodies import HumanBodies
 from drake_safety.systems.sphere_perception import SpherePerception
 from drake_safety.world import AddWorld, CheckOnlyArmMoves, WorldError
@@ -85,18 +88,12 @@ def MakeSafetyStation(scenario: Scenario, meshcat=None) -> Diagram:
         builder.Connect(poses, scene_graph.get_source_pose_port(humans.source_id()))
     state = plant.get_state_output_port(arm)
     exports = {}
-    if camera:  # depth cameras -> CameraPerception (systems/camera_perception.py)
-        from drake_safety.controller import JointLimits, MakeControllerModels, MakeEvaluation
-
-        models = MakeControllerModels(scenario)
-        q_lower, q_upper, _, _ = JointLimits(models.plant)
-        perception = AddCameraPerception(builder, scenario, scene_graph,
-                                         MakeEvaluation(scenario, models), state,
-                                         q_lower, q_upper)
-        exports["point_cloud"] = perception.point_cloud_output
-    else:
-        perception = add(SpherePerception(scenario.perception), "perception")
-        builder.Connect(humans.true_spheres_output, perception.true_spheres_input)
+    if camera:  # depth cameras and their sensor model -> <camera>.depth_image, .frame_time
+        exports.update(AddCameraSensors(builder, scenario, scene_graph))
+    else:  # the truth sphere sensor -> people.spheres
+        sensor = add(SpherePerception(scenario.perception), "sphere_sensor")
+        builder.Connect(humans.true_spheres_output, sensor.true_spheres_input)
+        exports["people.spheres"] = sensor.perceived_spheres_output
 
     status_ok = add(ConstantVectorSource([1.0]), "status_ok")  # a simulated arm never lags
     commanded = add(PassThrough(2 * n), "desired_state")
@@ -115,7 +112,6 @@ def MakeSafetyStation(scenario: Scenario, meshcat=None) -> Diagram:
         f"{name}.state_estimated": state,
         f"{name}.state_commanded": commanded.get_output_port(),
         f"{name}.status_ok": status_ok.get_output_port(),
-        "people.spheres": perception.perceived_spheres_output,
         "true_spheres": humans.true_spheres_output,
         "human_positions": humans.positions_output,
         "query_object": scene_graph.get_query_output_port(),

@@ -14,7 +14,7 @@ from drake_safety.diagram import (
 from drake_safety.scenario import LoadScenario, ScenarioError
 
 ARM = "planar_3dof"  # the planar arm's model instance name: the prefix of the arm's ports
-STATION_SUBSYSTEMS = {"plant", "scene_graph", "human_bodies", "perception", "desired_state",
+STATION_SUBSYSTEMS = {"plant", "scene_graph", "human_bodies", "sphere_sensor", "desired_state",
                       "status_ok"}
 STATION_INPUTS = {f"{ARM}.desired_state", f"{ARM}.torque"}
 STATION_OUTPUTS = {f"{ARM}.state_estimated", f"{ARM}.state_commanded", f"{ARM}.status_ok",
@@ -61,7 +61,7 @@ STATION_INPUT_WIRING = {
     f"{ARM}.torque": {("plant", f"{ARM}_actuation")},
 }
 #: The station's internal wiring.
-STATION_WIRING = {("perception", "true_spheres"): ("human_bodies", "true_spheres")}
+STATION_WIRING = {("sphere_sensor", "true_spheres"): ("human_bodies", "true_spheres")}
 #: The simulation: the station and the controller, by port name.
 SIMULATION_WIRING = {
     ("controller", f"{ARM}.state_estimated"): ("station", f"{ARM}.state_estimated"),

@@ -1,19 +1,23 @@
-"""CameraPerception: depth cameras -> tracked person spheres for the safety system (issue #9).
+"""CameraPerception: depth images -> tracked person spheres for the safety system (issue #9).
 
 The camera counterpart of ``SpherePerception``, with the same output contract: the newest
 processed frame at least its latency old, stamped with the frame's capture time; before any
 frame is that old, an empty ``SphereSet`` stamped ``NO_SAMPLE_STAMP`` (stale).
 
+The controller side of the camera (issue #16): it reads, per camera, a depth image and its
+capture time (``<name>.depth_image``, ``<name>.frame_time``) and the measured arm state, and
+nothing else; it never renders or reads a SceneGraph. The world side, the camera itself (the
+render, the stereo noise and the fault injection: dropped, frozen, invalid and zero frames),
+is ``DepthCameraSensor`` (systems/depth_camera_sensor.py) in simulation, or a real camera's
+images over LCM.
+
 One frame, at every tick of the cameras' rate (a periodic unrestricted update; all cameras
 share one ``fps``), for each camera:
 
-1. Fault injection (``PerceptionConfig``): inside a ``dropouts`` window, or with probability
-   ``drop_probability`` (``np.random.default_rng([seed, frame_index, 1 + camera])``), the frame
-   is lost ("dropped"; nothing is rendered). Otherwise the camera renders (``RgbdSensor``,
-   depth_camera.py) and ``apply_stereo_noise`` makes the stereo frame (frame index = the
-   tick + the warm-up count, below). Inside a ``frozen`` window the camera repeats its last
-   frame instead; inside an ``invalid`` window NaN and +inf are written into the frame (a grid
-   of pixels); inside a ``zero_frames`` window the frame is all zeros.
+1. A camera's frame is new when its capture time is later than the last one seen; otherwise
+   the camera gave nothing new ("dropped": the camera lost the frame, or it is late). The
+   frame's stamp is its cameras' oldest capture time (the tick's time in simulation; the
+   tick's time if that would not be after the last frame's stamp, or no camera gave a frame).
 2. ``DepthPipeline.process`` with the robot's spheres at the measured state (the same
    ``DangerEvaluation.robot_sphere_centres`` the safety system uses): "invalid" (NaN/inf) and
    "empty" (no return at all) frames are no data. A frame equal, bit for bit, to the camera's
@@ -25,7 +29,8 @@ The frame is used when every camera gave data: their detections go to one
 ``PersonTracker(per_sphere_velocity=False)`` update (Kalman-filter velocities on each track's
 centroid, never the simulator's truth) and the tracker's spheres, stamped with the capture
 time, enter the delivery queue, released ``pipeline.latency_s`` (+ the ``latency_spikes``
-extra of a frame captured inside a spike window) after capture. Otherwise the tracker only
+extra of a frame captured inside a spike window: a fault injected here, on the delivery of
+the frame's spheres, not on the image) after capture. Otherwise the tracker only
 predicts (unseen tracks grow) and nothing new is delivered: the output goes stale, and the
 safety planner stops the arm once it is older than ``perception.stale_timeout_s``. Any camera
 without data makes the whole frame unused (a camera's failure is never hidden by another's
@@ -52,11 +57,13 @@ outside the zone is dropped. Without a zone every lost track holds (the conserva
 default). The grown spheres decide because they are where the person may be by now: with the
 defaults (1 s, 2 m/s) a track lost within about 2 m of the zone holds.
 
-Warm-up: the camera runs before the simulation starts. The world is at rest before t = 0 (the
-arm at its initial state, people and obstacles hold still before their first keyframe), so a
-frame captured at t < 0 shows the scene at t = 0: the initialization event processes frames at
-ticks -W .. 0, W = ceil(latency fps) + 1, from one render of the scene at t = 0, and the
-output is fresh at t = 0 instead of a fault at every start.
+Warm-up: the camera runs before the simulation starts (``DepthCameraSensor``: the frames of
+ticks -W .. -1, W = ceil(latency fps) + 1, show the scene at t = 0). The initialization event
+processes ticks -W .. 0, each with the newest frame the camera had delivered by then (the
+``<name>.warmup_frames`` input, then the frame on the image input at t = 0), so the output is
+fresh at t = 0 instead of a fault at every start. Without that input (a real camera) the
+ticks before t = 0 have no frame (dropped) and the output is stale until the first frame is
+latency old.
 
 Timing (``SpherePerception``'s): a frame captured at tick t_k enters the state by the update
 at t_k; it is delivered at t_k + latency (+ spike). The delivered frame's age at time t is in
@@ -67,6 +74,10 @@ stops the arm; the camera scenarios derive their value in their files).
 Every frame is logged (``frame_log``: capture time, status, used or held, detections, the
 delivered spheres, the measured q, the update's wall time) and counted (``frame_counts``: the
 ``perception_frames`` entry of summary.json).
+
+Frame statuses (``FRAME_STATUSES``) keep their meaning across the split: "dropped" is a tick
+without a new frame from some camera, "frozen" a new frame equal to that camera's last,
+"invalid" NaN/inf depth (or a non-finite measured state), "empty" no return.
 """
 
 from __future__ import annotations
@@ -81,12 +92,20 @@ from pydrake.systems.framework import EventStatus, LeafSystem
 from pydrake.systems.sensors import ImageDepth32F
 
 from drake_safety.core.spheres import SphereSet
-from drake_safety.perception.camera_model import apply_stereo_noise
 from drake_safety.perception.config import PerceptionConfig
 from drake_safety.perception.depth_camera import CameraIntrinsicsOf, CameraPoseOf
-from drake_safety.perception.fault_windows import FaultWindows, NewestDelivered
+from drake_safety.perception.fault_windows import (
+    TIME_TOLERANCE_S,
+    FaultWindows,
+    NewestDelivered,
+)
 from drake_safety.perception.pipeline import DepthPipeline
 from drake_safety.perception.tracker import PersonTracker, TrackerState
+from drake_safety.systems.depth_camera_sensor import (
+    NO_FRAME_TIME,
+    CameraPortNames,
+    WarmupFrameCount,
+)
 from drake_safety.systems.sphere_perception import NO_SAMPLE_STAMP
 
 #: A frame's status in the log. "ok": every camera gave data; "dropped": a camera's frame was
@@ -211,7 +230,9 @@ class FrameRecord:
         spheres: the tracker's spheres of this frame (None unless the tracker was updated
             with data).
         q: the measured arm configuration at capture.
-        wall_time_s: wall-clock time of the whole update (render, noise, pipeline, tracker).
+        wall_time_s: wall-clock time of the update (reading the images, pipeline, tracker;
+            the render and the noise are the sensor model's, unless this update is the
+            first to evaluate its image).
     """
 
     stamp: float
@@ -259,6 +280,7 @@ class CameraState:
         queue: frames awaiting or in delivery, oldest first.
         tracker: the PersonTracker's state.
         last_frames: each camera's last frame (None before its first).
+        frame_times: each camera's last frame's capture time (empty before the first tick).
         log: the frame log as a linked list (previous, FrameRecord) (None: empty).
         held_tracks: the lost tracks (``tracker.Track``, their last spheres) that hold the
             output (empty: not held).
@@ -268,6 +290,7 @@ class CameraState:
     queue: tuple[_Delivery, ...] = ()
     tracker: TrackerState = dataclasses.field(default_factory=TrackerState)
     last_frames: tuple = ()
+    frame_times: tuple = ()
     log: tuple | None = None
     held_tracks: tuple = ()
 
@@ -278,9 +301,14 @@ class CameraState:
 class CameraPerception(LeafSystem):
     """Depth images -> a stamped, tracked ``SphereSet`` (module docstring).
 
-    Input ports:
-        depth_image_<name>: ``ImageDepth32F`` (abstract) of each camera of
-            ``config.cameras`` (an ``RgbdSensor``'s ``depth_image_32f``).
+    Input ports, per camera of ``config.cameras`` (``<name>`` its name; a
+    ``DepthCameraSensor``'s outputs of the same names, or a real camera's):
+        <name>.depth_image: ``ImageDepth32F`` (abstract): the camera's newest frame.
+        <name>.frame_time: 1-vector: its capture time [s] (-inf: none yet). A frame is new
+            when its capture time is later than the last one seen.
+        <name>.warmup_frames: (abstract, optional: unconnected, no warm-up) the
+            ``CameraFrame``s the camera delivered before t = 0, read by the initialization.
+    and:
         measured_state: the arm's [q; v] (for the robot self-filter).
 
     Output ports:
@@ -300,7 +328,7 @@ class CameraPerception(LeafSystem):
         ValueError: another kind than "camera", a camera without background frames, or a
             config that ``PerceptionConfig.Validate`` refuses (a ``ScenarioError`` naming the
             field: no camera, cameras with different fps or names used twice, malformed
-            fault windows, a bad latency or probability).
+            fault windows, a bad latency).
     """
 
     def __init__(self, config: PerceptionConfig, evaluation, backgrounds: dict,
@@ -313,14 +341,12 @@ class CameraPerception(LeafSystem):
         cameras = list(config.cameras)
         rates = {float(c.fps) for c in cameras}
         latency = float(config.pipeline.latency_s)
-        p = float(config.drop_probability)
         self._config = config
         self._cameras = cameras
         self._fps = rates.pop()
         self._period = 1.0 / self._fps
         self._latency = latency
-        self._drop_probability = p
-        self._windows = FaultWindows.FromConfig(config)
+        self._windows = FaultWindows.FromConfig(config)  # all validated; used: latency_spikes
         self._evaluation = evaluation
         self._radii = np.asarray(evaluation.spheres.radii, float)
         self._nq = evaluation.nq
@@ -329,21 +355,24 @@ class CameraPerception(LeafSystem):
         self._gate = float(config.tracker.gate_m)
         self._growth = float(config.tracker.unseen_growth_m_s)
         self._contain_tol = float(config.pipeline.radius_margin_m + config.pipeline.voxel_size_m)
-        self._warmup = math.ceil(latency * self._fps - 1e-9) + 1
-        self._intrinsics, self._pipelines = [], []
+        self._warmup = WarmupFrameCount(config)
+        self._pipelines = []
         for camera in cameras:
             if camera.name not in backgrounds or not len(backgrounds[camera.name]):
                 raise ValueError(f"camera {camera.name!r} has no background frames")
-            intrinsics = CameraIntrinsicsOf(camera)
-            pipeline = DepthPipeline(intrinsics, CameraPoseOf(camera), config.pipeline, camera)
+            pipeline = DepthPipeline(CameraIntrinsicsOf(camera), CameraPoseOf(camera),
+                                     config.pipeline, camera)
             pipeline.set_background(backgrounds[camera.name])
-            self._intrinsics.append(intrinsics)
             self._pipelines.append(pipeline)
 
-        self.depth_inputs = [
-            self.DeclareAbstractInputPort(f"depth_image_{c.name}",
-                                          AbstractValue.Make(ImageDepth32F(c.width, c.height)))
-            for c in cameras]
+        self.image_inputs, self.frame_time_inputs, self.warmup_inputs = [], [], []
+        for c in cameras:
+            image, frame_time, warmup = CameraPortNames(c.name)
+            self.image_inputs.append(self.DeclareAbstractInputPort(
+                image, AbstractValue.Make(ImageDepth32F(c.width, c.height))))
+            self.frame_time_inputs.append(self.DeclareVectorInputPort(frame_time, 1))
+            self.warmup_inputs.append(self.DeclareAbstractInputPort(
+                warmup, AbstractValue.Make(())))
         self.measured_state_input = self.DeclareVectorInputPort(
             "measured_state", evaluation.nq + evaluation.nv)
         self._state_index = self.DeclareAbstractState(AbstractValue.Make(CameraState()))
@@ -367,8 +396,13 @@ class CameraPerception(LeafSystem):
 
     @property
     def warmup_frames(self) -> int:
-        """Frames processed before t = 0 (module docstring)."""
+        """Frames processed before t = 0 (module docstring): ``WarmupFrameCount``."""
         return self._warmup
+
+    def camera_ports(self, name: str) -> tuple:
+        """(depth image, frame time, warm-up frames) input ports of the camera ``name``."""
+        i = [c.name for c in self._cameras].index(name)
+        return self.image_inputs[i], self.frame_time_inputs[i], self.warmup_inputs[i]
 
     def get_state(self, context) -> CameraState:
         return context.get_abstract_state(self._state_index).get_value()
@@ -408,43 +442,29 @@ class CameraPerception(LeafSystem):
     def _tick(self, t: float) -> int:
         return math.floor(t * self._fps + 1e-6)
 
-    def _dropped(self, tick: int, camera: int, t: float) -> bool:
-        if self._windows.holds("dropouts", t):
-            return True
-        if self._drop_probability <= 0.0:
-            return False
-        rng = np.random.default_rng([int(self._config.seed), tick + self._warmup, 1 + camera])
-        return bool(rng.random() < self._drop_probability)
+    def _process(self, old: CameraState, tick: int, t: float, q, frames,
+                 start: float) -> CameraState:
+        """One frame at tick (time t): the module docstring's steps, the tracker, the log.
 
-    def _camera_frame(self, i: int, raw, tick: int, t: float, last):
-        """Camera i's frame at tick (None: dropped), after the fault injection."""
-        camera = self._cameras[i]
-        if self._dropped(tick, i, t):
-            return None
-        if last is not None and self._windows.holds("frozen", t):
-            return last
-        if self._windows.holds("zero_frames", t):
-            return np.zeros(self._intrinsics[i].shape, np.float32)
-        frame = apply_stereo_noise(raw(), self._intrinsics[i], camera.noise,
-                                   tick + self._warmup, camera.min_depth_m, camera.max_depth_m)
-        if self._windows.holds("invalid", t):
-            frame[::7, ::5] = np.nan
-            frame[3::7, 2::5] = np.inf
-        return frame
-
-    def _process(self, old: CameraState, tick: int, t: float, q, raw_images) -> CameraState:
-        """One frame at tick (time t): the module docstring's steps, the tracker, the log."""
-        start = time.perf_counter()
-        last = list(old.last_frames) or [None] * len(self._cameras)
+        ``frames``: per camera, its new frame as (capture time, float32 (H, W) depth), or
+        None (no new frame: "dropped"); ``start``: the update's perf_counter at its start."""
+        n = len(self._cameras)
+        last = list(old.last_frames) or [None] * n
+        times = list(old.frame_times) or [NO_FRAME_TIME] * n
+        new = [f[0] for f in frames if f is not None]
+        stamp = min(new) if new else t  # the frame's oldest capture time (the tick's time)
+        if not stamp > old.tracker.stamp:  # cameras whose clocks disagree: never backwards
+            stamp = t
+        t = stamp
         statuses, detections, clouds = [], [], []
         centres = None
         if np.isfinite(q).all():
             centres = self._evaluation.robot_sphere_centres(q)
-        for i in range(len(self._cameras)):
-            frame = self._camera_frame(i, raw_images[i], tick, t, last[i])
-            if frame is None:
+        for i in range(n):
+            if frames[i] is None:
                 statuses.append("dropped")
                 continue
+            times[i], frame = frames[i]
             repeated = last[i] is not None and np.array_equal(frame, last[i])
             last[i] = frame
             if centres is None:
@@ -481,8 +501,8 @@ class CameraPerception(LeafSystem):
             held=usable and not used, num_detections=len(detections) if usable else 0,
             release_time=release, spheres=spheres if usable else None,
             q=np.array(q, float), wall_time_s=time.perf_counter() - start)
-        return CameraState(tick, queue, tracker_state, tuple(last), (old.log, record),
-                           held_tracks)
+        return CameraState(tick, queue, tracker_state, tuple(last), tuple(times),
+                           (old.log, record), held_tracks)
 
     def seen_again(self, held_tracks, seen: SphereSet, t: float) -> bool:
         """Whether something seen at time t is where a held (lost) person may be by now:
@@ -536,44 +556,67 @@ class CameraPerception(LeafSystem):
         """Drops the deliveries older than the one delivered at ``now`` (never needed again)."""
         return queue[max(self._delivered_index(queue, now), 0):]
 
-    def _images(self, context):
-        """Per camera, a function rendering its raw depth image (only when called)."""
-        def render(port):
-            return lambda: np.array(port.Eval(context).data, np.float32)[:, :, 0]
-        return [render(port) for port in self.depth_inputs]
+    def _frames(self, context, old: CameraState):
+        """Per camera, its new frame on the input ports as (capture time, depth), or None
+        when its capture time is not after the last one seen (no new frame)."""
+        times = old.frame_times or (NO_FRAME_TIME,) * len(self._cameras)
+        frames = []
+        for image_port, time_port, last in zip(self.image_inputs, self.frame_time_inputs,
+                                               times, strict=True):
+            captured = float(time_port.Eval(context)[0])
+            if not captured > last:
+                frames.append(None)
+                continue
+            image = image_port.Eval(context)
+            frames.append((captured, np.array(image.data, np.float32)[:, :, 0]))
+        return frames
+
+    def _warmup_frames(self, context):
+        """Per camera, the frames delivered before t = 0 and the one at t = 0 (capture
+        time, depth), oldest first."""
+        out = []
+        for port, now in zip(self.warmup_inputs, self._frames(context, CameraState()),
+                             strict=True):
+            early = port.Eval(context) if port.HasValue(context) else ()
+            frames = [(f.time, f.depth) for f in early]
+            if now is not None and (not frames or now[0] > frames[-1][0]):
+                frames.append(now)
+            out.append(frames)
+        return out
 
     def _measured_q(self, context):
         return np.array(self.measured_state_input.Eval(context)[: self._nq], float)
 
     def _initialize(self, context, state):
-        """Warm-up frames at ticks -W .. -1 from one render at t = 0, then tick 0."""
+        """The warm-up: ticks -W .. 0, each with the newest frame the camera had delivered
+        by then (``<name>.warmup_frames``, then the frame on the input at t = 0)."""
         if context.get_time() != 0.0:  # initialised later: no warm-up (the world moves)
             return self._on_tick(context, state)
-        images = self._images(context)
-        cached = [None] * len(images)
-
-        def once(i):
-            def get():
-                if cached[i] is None:
-                    cached[i] = images[i]()
-                return cached[i]
-            return get
-
-        raw = [once(i) for i in range(len(images))]
+        start = time.perf_counter()
+        delivered = self._warmup_frames(context)
         q = self._measured_q(context)
         s = CameraState()
         for tick in range(-self._warmup, 1):
-            s = self._process(s, tick, tick * self._period, q, raw)
+            t = tick * self._period
+            times = s.frame_times or (NO_FRAME_TIME,) * len(self._cameras)
+            frames = []
+            for camera_frames, last in zip(delivered, times, strict=True):
+                shown = [f for f in camera_frames if f[0] <= t + TIME_TOLERANCE_S]
+                frames.append(shown[-1] if shown and shown[-1][0] > last else None)
+            s = self._process(s, tick, t, q, frames, start)
+            start = time.perf_counter()
         state.get_mutable_abstract_state(self._state_index).set_value(s)
         return EventStatus.Succeeded()
 
     def _on_tick(self, context, state):
+        start = time.perf_counter()
         t = context.get_time()
         old = self.get_state(context)
         tick = self._tick(t)
         if old.tick is not None and tick <= old.tick:
             return EventStatus.DidNothing()
-        new = self._process(old, tick, t, self._measured_q(context), self._images(context))
+        new = self._process(old, tick, t, self._measured_q(context),
+                            self._frames(context, old), start)
         state.get_mutable_abstract_state(self._state_index).set_value(new)
         return EventStatus.Succeeded()
 
@@ -598,27 +641,42 @@ class CameraPerception(LeafSystem):
 DISPLAYED_SPHERES_PER_OBSTACLE = 200
 
 
-def AddCameraPerception(builder, scenario, scene_graph, evaluation, measured_state_port,
-                        q_lower, q_upper) -> CameraPerception:
-    """The cameras of ``scenario.perception`` (``AddDepthCameras``) and a ``CameraPerception``
-    named "perception" reading them, in ``builder``.
-
-    The background frames are captured first (``CaptureBackgrounds``: the world without
-    people); the reach zone is ``ArmReachZone(evaluation, q_lower, q_upper,
-    scenario.safety.d_max)``. ``measured_state_port`` (the arm's [q; v]) feeds the self-filter.
-    The people must be registered with ``scene_graph`` (``HumanBodies(..., scene_graph)``) for
-    the cameras to see them.
-    """
-    from drake_safety.perception.depth_camera import AddDepthCameras, CaptureBackgrounds
+def MakeCameraPerception(scenario, evaluation, q_lower, q_upper) -> CameraPerception:
+    """A ``CameraPerception`` named "perception" for ``scenario``: the background frames are
+    captured first (``CaptureBackgrounds``: the scenario's world without people, rendered
+    once at build time); the reach zone is ``ArmReachZone(evaluation, q_lower, q_upper,
+    scenario.safety.d_max)``. Nothing here renders or reads the SceneGraph of the run."""
+    from drake_safety.perception.depth_camera import CaptureBackgrounds
 
     config = scenario.perception
     backgrounds = CaptureBackgrounds(scenario)
     zone = ArmReachZone(evaluation, q_lower, q_upper, scenario.safety.d_max)
     perception = CameraPerception(config, evaluation, backgrounds, zone)
     perception.set_name("perception")
-    builder.AddSystem(perception)
-    for sensor, port in zip(AddDepthCameras(builder, scene_graph, config.cameras),
-                            perception.depth_inputs, strict=True):
-        builder.Connect(sensor.depth_image_32F_output_port(), port)
+    return perception
+
+
+def AddCameraPerception(builder, scenario, evaluation, measured_state_port, image_ports,
+                        q_lower, q_upper) -> CameraPerception:
+    """``MakeCameraPerception`` in ``builder``, reading the cameras' ports.
+
+    ``image_ports``: port name -> output port, with ``<name>.depth_image`` and
+    ``<name>.frame_time`` of every camera of ``scenario.perception`` and, optionally,
+    ``<name>.warmup_frames`` (``AddCameraSensors``' result, or a station's exported ports of
+    those names). ``measured_state_port`` (the arm's [q; v]) feeds the self-filter.
+
+    Raises:
+        ValueError: a camera's depth image or frame time port missing from ``image_ports``.
+    """
+    perception = builder.AddSystem(MakeCameraPerception(scenario, evaluation, q_lower, q_upper))
+    for camera in scenario.perception.cameras:
+        names = CameraPortNames(camera.name)
+        for name, port, required in zip(names, perception.camera_ports(camera.name),
+                                        (True, True, False), strict=True):
+            if name in image_ports:
+                builder.Connect(image_ports[name], port)
+            elif required:
+                raise ValueError(f"AddCameraPerception: no port {name!r} in image_ports "
+                                 f"(has {sorted(image_ports)})")
     builder.Connect(measured_state_port, perception.measured_state_input)
     return perception
