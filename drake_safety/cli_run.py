@@ -54,7 +54,7 @@ def _cmd_diagram(args) -> int:
     out = pathlib.Path(args.out)
     out.parent.mkdir(parents=True, exist_ok=True)
     dot = out.with_suffix(".dot")
-    dot.write_text(diagram.GetGraphvizString(max_depth=1))
+    dot.write_text(diagram.GetGraphvizString(max_depth=args.depth))
     print(f"wrote {dot}")
     if shutil.which("dot"):
         svg = out.with_suffix(".svg")
@@ -81,4 +81,7 @@ def add_scenario_commands(sub) -> None:
     diagram.add_argument("scenario")
     diagram.add_argument("--out", required=True, help="output file (.dot; .svg beside it)")
     diagram.add_argument("--set", action="append", metavar="KEY=VALUE")
+    diagram.add_argument("--depth", type=int, default=2,
+                         help="how deep to draw: 1 the station and the controller with their "
+                              "ports, 2 (default) also what is inside each")
     diagram.set_defaults(func=_cmd_diagram)

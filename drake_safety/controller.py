@@ -25,7 +25,9 @@ spheres, ``<arm>.status_ok`` (1 while the arm's status is
 fresh; 0 is a fault and a controlled stop; unconnected: always fresh).
 
 Output ports: ``<arm>.desired_state`` (the safety planner's commanded [q; v], what a
-position-controlled arm tracks), ``<arm>.torque`` (the saturated PID + feedforward torque),
+position-controlled arm tracks), ``<arm>.torque`` (the saturated PID + feedforward torque, what
+a torque-driven simulated arm takes), ``<arm>.feedforward_torque`` (the feedforward alone:
+gravity and M(q) qdd_commanded, what an arm with its own joint servo adds to it; over LCM),
 and the planner's signals: commanded_state,
 planned_state, commanded_acceleration, mode, virtual_forces, status, planner_state,
 measured_summary, planned_summary, max_di_measured, max_di_planned, obstacle_di,
@@ -348,10 +350,11 @@ def MakeSafetyController(scenario: Scenario, models: ControllerModels | None = N
         builder.Connect(piece["commanded_acceleration"],
                         gravity.get_input_port_desired_acceleration())
     if c.gravity_compensation:
-        builder.Connect(gravity.get_output_port_generalized_force(), torques.get_input_port(1))
+        feedforward_torque = gravity.get_output_port_generalized_force()
     else:
-        zero = add(ConstantVectorSource(np.zeros(n)), "no_feedforward")
-        builder.Connect(zero.get_output_port(), torques.get_input_port(1))
+        feedforward_torque = add(ConstantVectorSource(np.zeros(n)),
+                                 "no_feedforward").get_output_port()
+    builder.Connect(feedforward_torque, torques.get_input_port(1))
     builder.Connect(torques.get_output_port(), limiter.get_input_port())
 
     if camera:
@@ -366,6 +369,7 @@ def MakeSafetyController(scenario: Scenario, models: ControllerModels | None = N
     exports = {
         f"{arm}.desired_state": commanded_state,
         f"{arm}.torque": limiter.get_output_port(),
+        f"{arm}.feedforward_torque": feedforward_torque,
         "commanded_state": commanded_state,
         "planned_state": piece["planned_state"],
         "commanded_acceleration": piece["commanded_acceleration"],

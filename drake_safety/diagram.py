@@ -28,7 +28,8 @@ human_positions, effort, perceived_spheres, true_spheres, measured_report, comma
 query_object; with ``perception.kind: camera`` also point_cloud (CameraPerception's
 decimated foreground points).
 
-The parts, for scripts and notebooks (never ``GetSubsystemByName``): ``StationOf``,
+The parts, for scripts and notebooks (never ``GetSubsystemByName``): ``SimulationOf``,
+``StationOf``,
 ``ControllerOf``, ``WorldPlant``,
 ``ControllerPlant``, ``HumanBodiesOf``, ``SafetyPlannerOf``, ``ReplannerOf``,
 ``PerceptionOf``; each takes this diagram or a diagram that holds it as "simulation"
@@ -70,9 +71,15 @@ CONTROLLER_EXPORTS = (
 STATION_EXPORTS = ("true_spheres", "human_positions", "query_object")
 
 
-def MakeSafetySimulation(scenario: Scenario, meshcat=None) -> Diagram:
+def MakeSafetySimulation(scenario: Scenario, meshcat=None, lcm=None) -> Diagram:
     """The station and the controller of ``scenario``, wired (module docstring); with
     ``meshcat``, the world's and the safety system's visualizers.
+
+    With ``lcm`` (a ``DrakeLcmInterface``, e.g. ``DrakeLcm("memq://")``), the loop goes
+    through LCM as two processes would run it: the simulated station behind the scenario's
+    ``hardware`` channels (``AddStationLcmServer``) and the controller against a hardware
+    station on the same channels (``MakeHardwareStation``), one ``LcmInterfaceSystem``
+    dispatching both sides' messages. The exported ports are the same.
 
     Raises:
         ScenarioError: the scenario does not fit the model (joint count, limits, gains).
@@ -82,13 +89,22 @@ def MakeSafetySimulation(scenario: Scenario, meshcat=None) -> Diagram:
     station = builder.AddSystem(MakeSafetyStation(scenario, meshcat))
     controller = builder.AddSystem(MakeSafetyController(scenario, models))
     arm = models.arm
+    near = station  # what the controller talks to: the station, or LCM's side of it
+    if lcm is not None:
+        from pydrake.systems.lcm import LcmInterfaceSystem
+
+        from drake_safety.hardware.stations import AddStationLcmServer, MakeHardwareStation
+
+        interface = builder.AddNamedSystem("lcm", LcmInterfaceSystem(lcm))
+        AddStationLcmServer(builder, station, scenario, interface)
+        near = builder.AddSystem(MakeHardwareStation(scenario, interface))
     # by name: every controller input from the station's output of that name, and back
     for i in range(controller.num_input_ports()):
         name = controller.get_input_port(i).get_name()
-        builder.Connect(station.GetOutputPort(name), controller.get_input_port(i))
-    for i in range(station.num_input_ports()):
-        name = station.get_input_port(i).get_name()
-        builder.Connect(controller.GetOutputPort(name), station.get_input_port(i))
+        builder.Connect(near.GetOutputPort(name), controller.get_input_port(i))
+    for i in range(near.num_input_ports()):
+        name = near.get_input_port(i).get_name()
+        builder.Connect(controller.GetOutputPort(name), near.get_input_port(i))
     state = station.GetOutputPort(f"{arm}.state_estimated")
 
     camera = scenario.perception.kind == "camera"
@@ -127,19 +143,21 @@ def MakeSafetySimulation(scenario: Scenario, meshcat=None) -> Diagram:
 MakeSafetyDiagram = MakeSafetySimulation
 
 
-def _simulation(diagram: Diagram) -> Diagram:
+def SimulationOf(diagram: Diagram) -> Diagram:
+    """The ``MakeSafetySimulation`` diagram: ``diagram`` itself, or its "simulation"
+    subsystem (``SimulateScenario``'s diagram adds the loggers around it)."""
     return (diagram.GetSubsystemByName("simulation")
             if diagram.HasSubsystemNamed("simulation") else diagram)
 
 
 def StationOf(diagram: Diagram) -> Diagram:
     """The station diagram (MakeSafetyStation's) in a simulation."""
-    return _simulation(diagram).GetSubsystemByName("station")
+    return SimulationOf(diagram).GetSubsystemByName("station")
 
 
 def ControllerOf(diagram: Diagram) -> Diagram:
     """The controller diagram (MakeSafetyController's) in a simulation."""
-    return _simulation(diagram).GetSubsystemByName("controller")
+    return SimulationOf(diagram).GetSubsystemByName("controller")
 
 
 def WorldPlant(diagram: Diagram) -> MultibodyPlant:

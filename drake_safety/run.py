@@ -169,16 +169,20 @@ class RunResult:
 
 
 def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = None,
-                     duration: float | None = None, realtime_rate: float = 0.0) -> RunResult:
+                     duration: float | None = None, realtime_rate: float = 0.0,
+                     lcm=None) -> RunResult:
     """Simulate ``scenario`` (its ``simulation.duration_s`` unless ``duration``).
 
     Args:
         meshcat: a pydrake Meshcat to draw in (None: no visualization).
         record: record a Meshcat animation for playback (default: when meshcat is given).
         realtime_rate: 0 runs as fast as possible; 1 paces the simulation to the wall clock.
+        lcm: close the loop through LCM (``MakeSafetySimulation``'s ``lcm``), e.g.
+            ``DrakeLcm("memq://")``: the same run, the station and the controller talking
+            over the scenario's ``hardware`` channels.
     """
     builder = DiagramBuilder()
-    station = builder.AddSystem(MakeSafetySimulation(scenario, meshcat))
+    station = builder.AddSystem(MakeSafetySimulation(scenario, meshcat, lcm))
     station.set_name("simulation")
     dt = scenario.simulation.control_period
     loggers = {}
@@ -196,7 +200,12 @@ def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = Non
         # A paced run (--meshcat) is watched live: draw while recording. Headless, only record.
         meshcat.StartRecording(frames_per_second=1.0 / scenario.visualization.publish_period,
                                set_visualizations_while_recording=realtime_rate > 0)
-    simulator.Initialize()
+    if lcm is None:
+        simulator.Initialize()
+    else:  # the first messages received before the clock starts (hardware/stations.py)
+        from drake_safety.hardware.stations import StartLcmLoop
+
+        StartLcmLoop(simulator, lcm)
     t0 = time.perf_counter()
     if realtime_rate > 0:
         simulator.set_monitor(RealTimeWatch(realtime_rate, t0))

@@ -58,6 +58,7 @@ from drake_safety.scenario_yaml import (
 )
 from drake_safety.station_config import (
     DefaultLcmBuses,
+    HardwareConfig,
     RobotConfig,
     SimulationConfig,
     ValidateLcmBuses,
@@ -67,7 +68,7 @@ from drake_safety.validation import ScenarioError, require
 
 __all__ = [
     "PLANNER_NAMES", "CameraPipelineConfig", "ClearanceConfig", "ControllerConfig",
-    "DepthCameraConfig", "HumanBodyConfig", "LoadScenario", "ObstacleConfig",
+    "DepthCameraConfig", "HardwareConfig", "HumanBodyConfig", "LoadScenario", "ObstacleConfig",
     "PerceptionConfig", "PersonConfig", "ReplannerConfig", "RobotConfig", "SafetyConfig",
     "Scenario", "ScenarioDeprecationWarning", "ScenarioError", "ScenarioSource",
     "SimulationConfig", "StereoNoiseConfig", "TaskConfig", "TrackerConfig", "ValidateScenario",
@@ -106,6 +107,9 @@ class Scenario:
     #: have it), for the hardware station's drivers. The default bus is in-process
     #: (``memq://``); a file's buses are added to it (``yaml_load_typed`` merges maps).
     lcm_buses: dict[str, DrakeLcmParams] = field(default_factory=DefaultLcmBuses)
+    #: The station's LCM channels, rates and watchdog (``MakeSafetyStation(hardware=True)``,
+    #: ``drake-safety station``).
+    hardware: HardwareConfig = field(default_factory=HardwareConfig)
 
     @property
     def humans(self) -> list[ObstacleConfig]:
@@ -186,3 +190,4 @@ def ValidateScenario(s: Scenario, where: str = "<scenario>", num_joints: int | N
     s.simulation.Validate(where, "simulation")
     s.visualization.Validate(where, "visualization")
     ValidateLcmBuses(s.lcm_buses, where, "lcm_buses")
+    s.hardware.Validate(where, "hardware", buses=s.lcm_buses)

@@ -45,14 +45,21 @@ from drake_safety.systems.sphere_perception import SpherePerception
 from drake_safety.world import AddWorld, CheckOnlyArmMoves, WorldError
 
 
-def MakeSafetyStation(scenario: Scenario, meshcat=None) -> Diagram:
+def MakeSafetyStation(scenario: Scenario, meshcat=None, hardware: bool = False,
+                      lcm=None) -> Diagram:
     """Builds the simulated station of ``scenario`` (module docstring); with ``meshcat``, adds
-    the world's visualizer.
+    the world's visualizer. With ``hardware``, the same ports backed by LCM instead
+    (hardware/stations.py ``MakeHardwareStation``: a real arm's driver, or ``drake-safety
+    station``, on the scenario's ``hardware`` channels; ``lcm`` as there).
 
     Raises:
         ScenarioError: the directives or the arm cannot be loaded, or the scenario does not fit
             the arm (joint count).
     """
+    if hardware:
+        from drake_safety.hardware.stations import MakeHardwareStation
+
+        return MakeHardwareStation(scenario, lcm)
     builder = DiagramBuilder()
     where = ScenarioSource(scenario)
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, scenario.simulation.time_step)

@@ -121,3 +121,55 @@ class VisualizationConfig:
     def Validate(self, where: str = "<config>", path: str = "visualization"):
         require(finite([self.publish_period]) and self.publish_period > 0, where,
                 join(path, "publish_period"), f"must be > 0, got {self.publish_period}")
+
+
+@dataclasses.dataclass
+class HardwareConfig:
+    """The station's LCM interface (``hardware:``): what a real arm's driver, a real sphere
+    source or ``drake-safety station`` speaks with ``MakeSafetyStation(scenario,
+    hardware=True)`` (docs/hardware.md has the messages' fields and units)."""
+
+    #: The bus of ``lcm_buses`` the channels are on.
+    lcm_bus: str = "default"
+    #: ``drake.lcmt_iiwa_status`` from the arm (any joint count: ``num_joints``).
+    status_channel: str = "ARM_STATUS"
+    #: ``drake.lcmt_iiwa_command`` to the arm: positions and torques (``control_mode``).
+    command_channel: str = "ARM_COMMAND"
+    #: ``drake.lcmt_point_cloud``, one point per sphere of the people (hardware/sphere_messages).
+    spheres_channel: str = "PEOPLE_SPHERES"
+    #: Drake's ``IiwaControlMode``: "position_only", "torque_only" or "position_and_torque".
+    control_mode: str = "position_and_torque"
+    #: How often the station publishes the arm's status and its spheres [s] (the controller's
+    #: command goes out every ``simulation.control_period``).
+    status_period_s: float = 1e-3
+    #: An arm status older than this is a fault and a controlled stop [s] (the watchdog;
+    #: default: a few control periods).
+    status_max_age_s: float = 5e-3
+    #: No first arm status within this time after the start: a clear error, not a hang [s].
+    first_message_timeout_s: float = 5.0
+
+    def Validate(self, where: str = "<config>", path: str = "hardware",
+                 buses: dict | None = None):
+        """Args: buses: the scenario's ``lcm_buses`` (``lcm_bus`` must name one)."""
+        if buses is not None:
+            require(self.lcm_bus in buses, where, join(path, "lcm_bus"),
+                    f"must name one of lcm_buses ({sorted(buses)}), got {self.lcm_bus!r}")
+        channels = ("status_channel", "command_channel", "spheres_channel")
+        for name in channels:
+            v = getattr(self, name)
+            require(isinstance(v, str) and re.fullmatch(r"[A-Za-z0-9_.-]+", v) is not None,
+                    where, join(path, name), f"must be a channel name (letters, digits, _.-), "
+                    f"got {v!r}")
+        names = [getattr(self, c) for c in channels]
+        require(len(set(names)) == len(names), where, path,
+                f"channels must differ, got {names}")
+        modes = ("position_only", "torque_only", "position_and_torque")
+        require(self.control_mode in modes, where, join(path, "control_mode"),
+                f"must be one of {modes}, got {self.control_mode!r}")
+        for name in ("status_period_s", "status_max_age_s", "first_message_timeout_s"):
+            v = getattr(self, name)
+            require(finite([v]) and v > 0, where, join(path, name), f"must be > 0, got {v}")
+        require(self.status_max_age_s >= self.status_period_s, where,
+                join(path, "status_max_age_s"),
+                f"must be >= status_period_s ({self.status_period_s}), got "
+                f"{self.status_max_age_s}")

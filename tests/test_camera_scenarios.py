@@ -17,6 +17,7 @@ from drake_safety.perception.evaluation import DEFAULT_MARGIN_M, EvaluateConserv
 from drake_safety.planning.mode_machine import Mode
 from drake_safety.run import SimulateScenario
 from drake_safety.scenario import LoadScenario
+from drake_safety.diagram import SimulationOf
 from drake_safety.systems.camera_perception import FRAME_STATUSES, FrameLogArrays
 from drake_safety.systems.safety_planner import SafetyPlanner
 
@@ -26,7 +27,7 @@ FIG7 = "diagrams/crs_fig7_camera.yaml"
 def _simulate(scenario, duration=None):
     """(log, station, frame log, summary's perception_frames) of a headless run."""
     r = SimulateScenario(scenario, duration=duration)
-    station = r.diagram
+    station = SimulationOf(r.diagram)
     _simulate.summary = r.summary
     return r.log, station, r.perception_frames, r.summary["perception_frames"]
 

@@ -84,6 +84,11 @@ def test_diagram_writes_graphviz(tmp_path):
     for name in ("safety_planner", "replanner", "human_bodies", "perception", "pid",
                  "feedforward", "planner_state_split"):
         assert name in dot
+    assert main(["diagram", "planar_clear", "--out", str(tmp_path / "top.dot"),
+                 "--depth", "1"]) == 0
+    top = (tmp_path / "top.dot").read_text()
+    assert "station" in top and "controller" in top and "safety_planner" not in top
+    assert "planar_3dof.torque" in top  # the ports between them
 
 
 def test_a_watched_run_says_when_it_cannot_keep_up():
