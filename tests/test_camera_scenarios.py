@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 
 from drake_safety.bodies.person import PersonMotionConfig
+from drake_safety.diagram import SimulationOf
 from drake_safety.perception.evaluation import DEFAULT_MARGIN_M, EvaluateConservativeness
 from drake_safety.planning.mode_machine import Mode
 from drake_safety.run import SimulateScenario
 from drake_safety.scenario import LoadScenario
-from drake_safety.diagram import SimulationOf
 from drake_safety.systems.camera_perception import FRAME_STATUSES, FrameLogArrays
 from drake_safety.systems.safety_planner import SafetyPlanner
 
