@@ -24,6 +24,8 @@ def _cmd_run(args) -> int:
     from drake_safety.run import SimulateScenario, WriteRunOutputs
 
     scenario = _load(args)
+    if args.hardware:
+        return _run_hardware(args, scenario)
     out = pathlib.Path(args.out or f"out/{scenario.name}"
                        + ("_no_safety" if not scenario.safety.enabled else ""))
     meshcat = None
@@ -32,7 +34,8 @@ def _cmd_run(args) -> int:
         if args.meshcat:
             print(f"Meshcat live view: {meshcat.web_url()}", flush=True)
     result = SimulateScenario(scenario, meshcat=meshcat, record=not args.no_playback,
-                              realtime_rate=1.0 if args.meshcat else 0.0)
+                              realtime_rate=1.0 if args.meshcat else 0.0,
+                              duration=args.duration)
     if args.no_playback:
         result.meshcat = None
     WriteRunOutputs(result, out)
@@ -43,6 +46,29 @@ def _cmd_run(args) -> int:
           + ("" if args.no_playback else f"; open {out}/playback.html in a browser"))
     if args.meshcat and sys.stdin.isatty():
         input("Meshcat stays up until you press Enter... ")
+    return 0
+
+
+def _run_hardware(args, scenario) -> int:
+    from drake_safety.hardware.processes import NoArmStatusError, RunController
+
+    try:
+        summary = RunController(scenario, args.lcm, args.duration)
+    except NoArmStatusError as e:
+        print(f"drake-safety run --hardware: {e}", file=sys.stderr)
+        return 2
+    out = pathlib.Path(args.out or f"out/{scenario.name}_hardware")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    print(json.dumps(summary, indent=2))
+    print(f"wrote {out}/summary.json")
+    return 0
+
+
+def _cmd_station(args) -> int:
+    from drake_safety.hardware.processes import RunStation
+
+    RunStation(_load(args), args.lcm, args.duration)
     return 0
 
 
@@ -75,7 +101,23 @@ def add_scenario_commands(sub) -> None:
     run.add_argument("--no-playback", action="store_true", help="skip playback.html")
     run.add_argument("--set", action="append", metavar="KEY=VALUE",
                      help="override a scenario field, e.g. --set safety.threshold=0.5")
+    run.add_argument("--hardware", action="store_true",
+                     help="run the controller alone against the LCM station on the scenario's "
+                          "hardware channels (a real arm's driver, or `drake-safety station`)")
+    run.add_argument("--lcm", metavar="URL", help="the LCM URL (default: the scenario's "
+                     "hardware.lcm_bus), e.g. udpm://239.255.76.67:7667?ttl=0")
+    run.add_argument("--duration", type=float, help="seconds to run (default: the scenario's)")
     run.set_defaults(func=_cmd_run)
+
+    station = sub.add_parser("station", help="serve the scenario's simulated arm, people and "
+                             "sensor behind LCM (for `drake-safety run --hardware`)")
+    station.add_argument("scenario")
+    station.add_argument("--lcm", metavar="URL", help="the LCM URL (default: the scenario's "
+                         "hardware.lcm_bus)")
+    station.add_argument("--duration", type=float, help="seconds to run (default: the "
+                         "scenario's)")
+    station.add_argument("--set", action="append", metavar="KEY=VALUE")
+    station.set_defaults(func=_cmd_station)
 
     diagram = sub.add_parser("diagram", help="write the diagram's Graphviz (.dot, .svg)")
     diagram.add_argument("scenario")

@@ -75,7 +75,12 @@ from pydrake.systems.framework import (
     LeafSystem,
     ValueProducer,
 )
-from pydrake.systems.lcm import LcmPublisherSystem, LcmSubscriberSystem, _Serializer_
+from pydrake.systems.lcm import (
+    LcmPublisherSystem,
+    LcmSubscriberSystem,
+    PySerializer,
+    _Serializer_,
+)
 from pydrake.systems.primitives import (
     ConstantVectorSource,
     Demultiplexer,
@@ -106,6 +111,43 @@ _STATUS_ARRAYS = ("joint_position_measured", "joint_velocity_estimated",
 
 
 # --- obstacle spheres ---------------------------------------------------------------------
+
+
+class _TolerantSerializer(PySerializer):
+    """A ``PySerializer`` that never raises on received bytes: bytes that do not decode as
+    ``lcm_type`` (another type on the channel, garbage) become ``malformed(error)``, a message
+    its consumer refuses (a fault), instead of an exception out of the simulation step."""
+
+    def __init__(self, lcm_type, malformed):
+        PySerializer.__init__(self, lcm_type)
+        self._malformed = malformed
+
+    def Deserialize(self, buffer, abstract_value):
+        try:
+            message = self._lcm_type.decode(buffer)
+        except Exception as e:  # noqa: BLE001 - any decode failure is a malformed message
+            message = self._malformed(f"{type(e).__name__}: {e}")
+        abstract_value.set_value(message)
+
+
+def _undecodable_point_cloud(error: str):
+    msg = drake.lcmt_point_cloud()
+    msg.frame_name = f"<undecodable: {error}>"  # DecodeSpheres refuses the frame name
+    return msg
+
+
+def _undecodable_status(error: str):
+    msg = drake.lcmt_iiwa_status()
+    msg.num_joints = -1  # IiwaStatusProblems refuses the joint count
+    return msg
+
+
+def TolerantSubscriber(channel: str, lcm_type, lcm) -> LcmSubscriberSystem:
+    """An ``LcmSubscriberSystem`` of the Python ``lcm_type`` (``lcmt_point_cloud`` or
+    ``lcmt_iiwa_status``) on which undecodable bytes are a malformed message, not a crash."""
+    malformed = {drake.lcmt_point_cloud: _undecodable_point_cloud,
+                 drake.lcmt_iiwa_status: _undecodable_status}[lcm_type]
+    return LcmSubscriberSystem(channel, _TolerantSerializer(lcm_type, malformed), lcm)
 
 
 class SpheresToLcm(LeafSystem):
@@ -188,7 +230,7 @@ class LcmToSpheres(LeafSystem):
     def _decode(self, context, value):
         msg = self.message_input.Eval(context)
         if msg.num_fields == 0 and not msg.fields and msg.width == 0 and msg.utime == 0 \
-                and not msg.data:
+                and not msg.data and not msg.frame_name:
             value.set_value((SphereSet.empty(NO_SAMPLE_STAMP), False, ""))
             return
         try:
@@ -432,8 +474,10 @@ def AddArmLcmController(builder, lcm, num_joints: int, status_channel: str = STA
     (Python ``lcmt_iiwa_status``), an ``IiwaStatusGate``, Drake's
     ``IiwaStatusReceiver(num_joints)``, a Multiplexer of position and velocity; Drake's
     ``IiwaCommandSender(num_joints, control_mode)`` and an ``LcmPublisherSystem`` on
-    ``command_channel`` every ``control_period``; for position modes a Demultiplexer that
-    splits ``desired_state``.
+    ``command_channel`` every ``control_period``, the first one control period after the
+    start (a publish at the start would carry the command decided before any status: the
+    default, all-zero position); for position modes a Demultiplexer that splits
+    ``desired_state``.
 
     Args:
         builder: the controller's DiagramBuilder.
@@ -470,7 +514,7 @@ def AddArmLcmController(builder, lcm, num_joints: int, status_channel: str = STA
     n = int(num_joints)
     subscriber = builder.AddNamedSystem(
         f"{name}_status_subscriber",
-        LcmSubscriberSystem.Make(status_channel, drake.lcmt_iiwa_status, lcm))
+        TolerantSubscriber(status_channel, drake.lcmt_iiwa_status, lcm))
     gate = builder.AddNamedSystem(f"{name}_status_gate", IiwaStatusGate(n, control_period))
     receiver = builder.AddNamedSystem(f"{name}_status_receiver", IiwaStatusReceiver(n))
     builder.Connect(subscriber.get_output_port(), gate.get_input_port())
@@ -483,7 +527,8 @@ def AddArmLcmController(builder, lcm, num_joints: int, status_channel: str = STA
     publisher = builder.AddNamedSystem(
         f"{name}_command_publisher",
         LcmPublisherSystem.Make(command_channel, drake.lcmt_iiwa_command, lcm,
-                                publish_period=control_period, use_cpp_serializer=True))
+                                publish_period=control_period, publish_offset=control_period,
+                                use_cpp_serializer=True))
     builder.Connect(sender.get_output_port(), publisher.get_input_port())
     ports = {
         "state_estimated": mux.get_output_port(),

@@ -40,7 +40,7 @@ import numpy as np
 from pydrake.lcm import DrakeLcm
 from pydrake.systems.controllers import PidController
 from pydrake.systems.framework import Diagram, DiagramBuilder
-from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem, LcmSubscriberSystem
+from pydrake.systems.lcm import LcmInterfaceSystem, LcmPublisherSystem
 from pydrake.systems.primitives import (
     Adder,
     ConstantVectorSource,
@@ -57,6 +57,7 @@ from drake_safety.hardware.lcm_systems import (
     ArmStatusWatchdog,
     LcmToSpheres,
     SpheresToLcm,
+    TolerantSubscriber,
 )
 from drake_safety.scenario import Scenario, ScenarioError, ScenarioSource
 
@@ -125,7 +126,7 @@ def MakeHardwareStation(scenario: Scenario, lcm=None) -> Diagram:
     zeros = builder.AddNamedSystem("no_velocity_commanded", ConstantVectorSource(np.zeros(n)))
     builder.Connect(receiver.get_position_commanded_output_port(), commanded.get_input_port(0))
     builder.Connect(zeros.get_output_port(), commanded.get_input_port(1))
-    subscriber = builder.AddNamedSystem("spheres_subscriber", LcmSubscriberSystem.Make(
+    subscriber = builder.AddNamedSystem("spheres_subscriber", TolerantSubscriber(
         hw.spheres_channel, drake.lcmt_point_cloud, lcm))
     spheres = builder.AddNamedSystem("spheres_receiver", LcmToSpheres())
     builder.Connect(subscriber.get_output_port(), spheres.message_input)
@@ -239,14 +240,17 @@ def FormatChannels(channels: dict, url: str) -> str:
     return "\n".join(lines)
 
 
-def StartLcmLoop(simulator, lcm, rounds: int = 2) -> None:
-    """Initializes ``simulator`` with the first messages of every LCM channel in its diagram
+def StartLcmLoop(simulator, lcm) -> None:
+    """Initializes ``simulator`` (a loop through LCM in one process) with the first messages
     already received, as a controller waits for an arm's first status before it starts: the
-    diagram's ``LcmPublisherSystem``s publish once (forced) from the initialized context and
-    ``lcm`` delivers, then the simulator is initialized again (an ``LcmSubscriberSystem``
-    stores a message received before its initialization). Two rounds: the second command is
-    decided from the first status. Without it, every run through LCM would start with a
-    fault (no status, no spheres) for the first one or two control periods."""
+    station's publishers (status, spheres) publish once from the initialized context and
+    ``lcm`` delivers them; two initializations later the controller's state starts from them
+    (an ``LcmSubscriberSystem`` stores a message received before its initialization, and what
+    reads it initializes one round later); then the controller's command publishes and is
+    delivered the same way, so the arm's drive starts from the controller's first command.
+    No command is sent before the controller has the arm's status (a command decided from no
+    status would be the default, all-zero, position). Without this, every run through LCM
+    would start with a fault (no status, no spheres) for a control period or two."""
     from pydrake.systems.framework import Diagram
 
     def publishers(system):
@@ -254,12 +258,27 @@ def StartLcmLoop(simulator, lcm, rounds: int = 2) -> None:
             return [p for s in system.GetSystems() for p in publishers(s)]
         return [system] if isinstance(system, LcmPublisherSystem) else []
 
-    root = simulator.get_system()
-    found = publishers(root)
-    simulator.Initialize()
-    for _ in range(rounds):
+    found = publishers(simulator.get_system())
+    commands = [p for p in found if p.get_name().endswith("_command_publisher")]
+    station_side = [p for p in found if p not in commands]
+
+    def publish(which):
         context = simulator.get_context()
-        for publisher in found:
+        for publisher in which:
             publisher.ForcedPublish(publisher.GetMyContextFromRoot(context))
         lcm.HandleSubscriptions(0)
-        simulator.Initialize()
+
+    simulator.Initialize()
+    publish(station_side)
+    simulator.Initialize()
+    simulator.Initialize()
+    publish(commands)
+    simulator.Initialize()
+
+
+def InitializeWithFirstStatus(simulator) -> None:
+    """Initializes a controller whose first status (and spheres) were already received
+    (``WaitForArmStatus``): twice, since what reads a subscriber initializes one round after
+    the subscriber stores the message (``StartLcmLoop``)."""
+    simulator.Initialize()
+    simulator.Initialize()
