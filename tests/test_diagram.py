@@ -30,7 +30,8 @@ PLANNER_OUTPUTS = {"commanded_state", "planned_state", "commanded_acceleration",
                    "planner_state", "measured_summary", "planned_summary",
                    "min_perceived_distance", "perceived_spheres", "measured_report",
                    "commanded_report"}
-CONTROLLER_OUTPUTS = PLANNER_OUTPUTS | {f"{ARM}.desired_state", f"{ARM}.torque"}
+CONTROLLER_OUTPUTS = PLANNER_OUTPUTS | {f"{ARM}.desired_state", f"{ARM}.torque",
+                                       f"{ARM}.feedforward_torque"}
 EXPORTS = PLANNER_OUTPUTS | {"measured_state", "effort", "human_positions", "true_spheres",
                              "query_object"}
 
@@ -121,6 +122,32 @@ def test_the_safety_loop_is_wired_as_drawn():
     split = controller.GetSubsystemByName("planner_state_split")
     assert split.get_output_port(0).size() == 6
     assert split.get_output_port(7).size() == 3  # ... and the last n its acceleration
+
+
+def test_the_hardware_station_has_the_ports_the_controller_needs():
+    """MakeSafetyStation(hardware=True): every controller input has an output of its name, and
+    the arm takes the desired state and the feedforward torque (its own servo tracks)."""
+    from pydrake.lcm import DrakeLcm
+
+    from drake_safety.station import MakeSafetyStation
+
+    station = MakeSafetyStation(LoadScenario("planar_clear"), hardware=True,
+                                lcm=DrakeLcm("memq://"))
+    assert CONTROLLER_INPUTS <= _port_names(station, "output")
+    assert f"{ARM}.state_commanded" in _port_names(station, "output")
+    assert _port_names(station, "input") == {f"{ARM}.desired_state",
+                                             f"{ARM}.feedforward_torque"}
+    assert not station.HasSubsystemNamed("plant")  # no simulated world behind it
+
+
+def test_the_camera_kind_goes_over_lcm_not_yet():
+    from pydrake.lcm import DrakeLcm
+
+    from drake_safety.station import MakeSafetyStation
+
+    with pytest.raises(ScenarioError, match="only the sphere perception goes over LCM"):
+        MakeSafetyStation(LoadScenario("crs_fig7_camera"), hardware=True,
+                          lcm=DrakeLcm("memq://"))
 
 
 def test_the_controller_and_the_station_build_alone():
