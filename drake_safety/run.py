@@ -32,12 +32,16 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from drake_safety.clearance import GroundTruth
 from drake_safety.diagram import (
+    ControllerOf,
+    ControllerPlant,
     HumanBodiesOf,
     JointLimits,
     MakeSafetySimulation,
     PerceptionOf,
     ReplannerOf,
     SafetyPlannerOf,
+    SimulationOf,
+    StationOf,
     WorldPlant,
 )
 from drake_safety.harm import HARMLESS_IMPACT_SPEED_RAD_S, Harm, JudgeHarm
@@ -166,6 +170,46 @@ class RunResult:
     #: The camera's frame log (``CameraPerception.frame_log``: one ``FrameRecord`` per frame,
     #: its stamp, status, detections, spheres, wall time); empty for truth perception.
     perception_frames: tuple = ()
+
+    @property
+    def simulation(self):
+        """The ``MakeSafetySimulation`` diagram (inside ``diagram``, with the loggers)."""
+        return SimulationOf(self.diagram)
+
+    @property
+    def station(self):
+        """The station diagram (``MakeSafetyStation``)."""
+        return StationOf(self.diagram)
+
+    @property
+    def controller(self):
+        """The controller diagram (``MakeSafetyController``)."""
+        return ControllerOf(self.diagram)
+
+    @property
+    def world_plant(self):
+        """The simulated world's MultibodyPlant (the arm and the directives' bodies)."""
+        return WorldPlant(self.diagram)
+
+    @property
+    def controller_plant(self):
+        """The controllers' own MultibodyPlant of the arm."""
+        return ControllerPlant(self.diagram)
+
+    @property
+    def human_bodies(self):
+        """The people and obstacles (systems/human_bodies.py)."""
+        return HumanBodiesOf(self.diagram)
+
+    @property
+    def safety_planner(self):
+        """The controller's SafetyPlanner."""
+        return SafetyPlannerOf(self.diagram)
+
+    def ground_truth(self) -> GroundTruth:
+        """The post-run judge (clearance.py): true distances, people's positions, contacts
+        at any logged state."""
+        return GroundTruthOf(self.diagram, self.scenario)
 
 
 def SimulateScenario(scenario: Scenario, meshcat=None, record: bool | None = None,
