@@ -43,7 +43,11 @@ def closed_loop(name: str, duration: float = 3.0, pairs: int = 3) -> dict:
         result = SimulateScenario(scenario, duration=duration)
         wall = float(result.summary["wall_time_s"])
         if gains is None:
-            gains = bench._pid_gains(bench._station(result.diagram), scenario)
+            # a checkout before the station/controller split has bench._station (the one
+            # diagram inside the run's); after it, _pid_gains takes the run's diagram
+            station = (bench._station(result.diagram) if hasattr(bench, "_station")
+                       else result.diagram)
+            gains = bench._pid_gains(station, scenario)
         ratios.append(wall / bench._bare_loop(scenario, gains, duration)[0])
         walls.append(wall)
     wall = statistics.median(walls)
