@@ -48,6 +48,10 @@ def test_wheel_ships_models_and_scenarios(tmp_path):
                  "drake_safety/diagrams/planar_pass.yaml",
                  "drake_safety/diagrams/planar_blocked.yaml"):
         assert name in names, name
+    # Every module of the source tree (the subpackages, e.g. drake_safety/bench/) is shipped.
+    for path in sorted((REPO / "drake_safety").rglob("*.py")):
+        name = path.relative_to(REPO).as_posix()
+        assert name in names, name
 
     # Installed into a plain folder and imported from elsewhere, it finds its own files.
     target = tmp_path / "site"
