@@ -9,7 +9,7 @@ import time
 def profile_scenario(name: str, duration: float = 3.0, top: int = 18, stream=None) -> float:
     """cProfile of ``name`` simulated headless for ``duration`` s (loggers on, no Meshcat):
     prints the ``top`` functions by own time; returns the profiled wall time [s]. What
-    docs/performance.md's profiles were made with (``drake-safety profile NAME``)."""
+    CHANGELOG.md's profiles were made with (``drake-safety profile NAME``)."""
     import cProfile
     import io
     import pstats
