@@ -1,7 +1,8 @@
 # crs_fig7 (the paper's experiment, Fig. 7) seen by a depth camera instead of the simulator's
 # truth (perception.kind: camera; docs/perception.md). Everything else as crs_fig7.yaml below.
 #
-# The camera: a RealSense D435-like stereo depth camera (REFERENCE.md section 4) mounted in front
+# The camera: a RealSense D435-like stereo depth camera (Intel's D435: 50 mm baseline, 87 x 58
+# deg depth field of view, depth modes up to 848 x 480 at 90 fps) mounted in front
 # of the robot base, 0.45 m to its right (-y) so that the arm reaching for the table hides as
 # little of the person as possible, 1.5 m above the floor, facing the person across the table.
 # 424 x 240 depth at 30 Hz (a D435 mode); vertical field of view 57 deg: f = 221 px, 88 x 57

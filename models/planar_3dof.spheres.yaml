@@ -8,7 +8,8 @@
 # No sphere surface point lies more than R - r = 0.025 m outside the capsule.
 #
 # Note: link1's first sphere is centred on the base joint axis (x = 0). It barely moves and has
-# a huge effective inertia there (see DESIGN.md, weak spots), but envelopment requires it:
+# a huge effective inertia there (its inertia factor f_I >> 1 though it barely moves), but
+# envelopment requires it:
 # without it the capsule's inner end (x in [-0.04, 0.05]) would not be covered.
 model: planar_3dof
 links:

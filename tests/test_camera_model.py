@@ -142,7 +142,9 @@ def test_camera_pose_rejects_bad_input():
 # --- stereo noise -----------------------------------------------------------------------------
 
 def test_stereo_sigma_reference_example():
-    # REFERENCE.md section 4: f = 447 px, b = 50 mm, sigma_d = 0.08 px -> sigma_z(2 m) ~ 14 mm.
+    # A RealSense D435 at 848 px across its 87 deg field of view: f = 424 / tan(43.5 deg) = 447 px;
+    # baseline b = 50 mm; sigma_d = 0.08 px (assumed). Z = f b / d, so sigma_z = z^2 sigma_d / (f b)
+    # (Intel, "Subpixel Linearity Improvement for Intel RealSense Depth Cameras"): ~14 mm at 2 m.
     k = CameraIntrinsics(width=848, height=480, fx=447.0, fy=447.0, cx=423.5, cy=239.5)
     noise = StereoNoiseConfig(baseline_m=0.05, sigma_disparity_px=0.08)
     assert stereo_depth_sigma(2.0, k, noise) == pytest.approx(4.0 * 0.08 / (447.0 * 0.05))

@@ -1,8 +1,8 @@
 """The person model: skeleton, spheres and regions, scripted motions, validation.
 
-Expectations come from ../shared/REFERENCE.md section 3 (Winter's fractions of the stature H),
-from geometry computed here, or from the definition of the time profiles, never from the code
-under test.
+Expectations come from Winter's fractions of the stature H (D. A. Winter, "Biomechanics and
+Motor Control of Human Movement", Fig. 4.1, after Drillis & Contini), from geometry computed
+here, or from the definition of the time profiles, never from the code under test.
 """
 
 import dataclasses
@@ -18,7 +18,7 @@ from drake_safety.bodies.person import PersonMotionConfig as Move
 from drake_safety.bodies.person_motion import JointTrajectory, ramp_profile, two_link_ik
 
 H = 1.75
-# Winter Fig. 4.1 (REFERENCE.md section 3), fractions of H.
+# Winter Fig. 4.1 (heights above the floor and segment lengths), fractions of H.
 SHOULDER, ELBOW, WRIST, FINGERTIP, HIP, KNEE, ANKLE = 0.818, 0.630, 0.485, 0.377, 0.530, 0.285, \
     0.039
 SHOULDER_WIDTH, UPPER_ARM, FOREARM, HAND, THIGH, SHANK = 0.259, 0.186, 0.146, 0.108, 0.245, \

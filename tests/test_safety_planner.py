@@ -11,8 +11,8 @@ The pure mode transitions are tested in tests/test_mode_machine.py; here the sys
 evaluates, the numbers it feeds the machine (look-ahead and measured danger, rest), what it
 commands and outputs. Every expected number comes from an independent ``DangerEvaluation``
 (its own instance), the plan's own table or trajectory, or a hand computation: the evasive tick
-as a per-joint loop written from section II.C, DESIGN.md and the formulas in virtual_force.py's
-docstring, with M from plant.CalcMassMatrix.
+as a per-joint loop written from section II.C, docs/algorithm.md ("The safety planner") and the
+formulas in virtual_force.py's docstring, with M from plant.CalcMassMatrix.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """drake_safety.core.virtual_force: eqs (7), (8), (10) per joint, qddot = F / M_jj, the integrator.
 
-Every expected number here is worked out by hand from the paper's section II.C and DESIGN.md
-("The algorithm as this project reads the paper").
+Every expected number here is worked out by hand from the paper's section II.C and docs/algorithm.md
+(how this project reads the paper where it is silent).
 """
 
 from __future__ import annotations
