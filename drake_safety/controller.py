@@ -8,7 +8,7 @@ the controllers' plant of the arm, welded where the directives put its base, and
 fixed bodies the safety step keeps clear of), so the same controller drives the simulated
 station (station.py) or a real arm.
 
-    people.spheres --> perception (PassThrough) --perceived SphereSet--> SafetyPlanner
+    people.spheres (a SphereSet) --> SafetyPlanner
       (or: <camera>.depth_image, .frame_time --> CameraPerception --> SafetyPlanner)
     <arm>.state_estimated --> SafetyPlanner, PID, feedforward (InverseDynamics)
     SafetyPlanner (the danger index, eqs 1-6 at each link's critical point; the virtual-force
@@ -31,9 +31,9 @@ gravity and M(q) qdd_commanded, what an arm with its own joint servo adds to it;
 and the planner's signals: commanded_state,
 planned_state, commanded_acceleration, mode, virtual_forces, status, planner_state,
 measured_summary, planned_summary, max_di_measured, max_di_planned, obstacle_di,
-obstacle_region, min_perceived_distance, replan_request, plan_answer, perceived_spheres,
-measured_report, commanded_report (camera: also point_cloud). ``<arm>`` is the arm's model
-instance name (``ControllerModels.arm``).
+obstacle_region, min_perceived_distance, replan_request, plan_answer, measured_report,
+commanded_report (camera: also perceived_spheres, the camera perception's, and
+point_cloud). ``<arm>`` is the arm's model instance name (``ControllerModels.arm``).
 
 Everything after the safety planner is Drake's C++ (Demultiplexer, PidController,
 InverseDynamics, Adder, Saturation): the 1 kHz Python work is the safety planner (its danger
@@ -46,7 +46,6 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
-from pydrake.common.value import AbstractValue
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, MultibodyPlant
 from pydrake.systems.controllers import InverseDynamics, PidController
 from pydrake.systems.framework import Diagram, DiagramBuilder
@@ -54,14 +53,12 @@ from pydrake.systems.primitives import (
     Adder,
     ConstantVectorSource,
     Demultiplexer,
-    PassThrough,
     Saturation,
 )
 
 from drake_safety.bodies.fixed_bodies import FixedBodies, FixedBodiesOfWorld
 from drake_safety.bodies.robot_spheres import LoadRobotSpheres, RobotSpheres
 from drake_safety.core import kernels
-from drake_safety.core.spheres import SphereSet
 from drake_safety.core.virtual_force import VirtualForceParams
 from drake_safety.danger_evaluation import DangerEvaluation
 from drake_safety.planning.mode_machine import ModeParams
@@ -275,9 +272,8 @@ def MakeSafetyController(scenario: Scenario, models: ControllerModels | None = N
         perception = add(MakeCameraPerception(scenario, evaluation(), q_lower, q_upper),
                          "perception")
         perceived = perception.perceived_spheres_output
-    else:  # the station's sphere sensor delivers spheres: passed on as they are
-        perception = add(PassThrough(AbstractValue.Make(SphereSet.empty())), "perception")
-        perceived = perception.get_output_port()
+    else:  # the station's sphere sensor delivers the spheres: the planner reads its input
+        perception = perceived = None  # (a PassThrough would deep-copy the set every tick)
     forces = VirtualForceParams(
         km=sf.km, damping=sf.damping, extra_damping=sf.extra_damping,
         activation=sf.threshold if sf.activation is None else sf.activation,
@@ -339,7 +335,8 @@ def MakeSafetyController(scenario: Scenario, models: ControllerModels | None = N
     commanded_state = piece["commanded_state"]
     state = f"{arm}.state_estimated"  # one exported input feeds every reader of it
     builder.ExportInput(safety.measured_state_input, state)
-    builder.Connect(perceived, safety.obstacles_input)
+    if perceived is not None:
+        builder.Connect(perceived, safety.obstacles_input)
     builder.Connect(safety.request_output, replanner.request_input)
     builder.Connect(replanner.answer_output, safety.answer_input)
     builder.ConnectInput(state, pid.get_input_port_estimated_state())
@@ -364,7 +361,7 @@ def MakeSafetyController(scenario: Scenario, models: ControllerModels | None = N
             for port_name, port in zip(names, perception.camera_ports(name.name), strict=True):
                 builder.ExportInput(port, port_name)
     else:
-        builder.ExportInput(perception.get_input_port(), "people.spheres")
+        builder.ExportInput(safety.obstacles_input, "people.spheres")
     builder.ExportInput(safety.arm_status_ok_input, f"{arm}.status_ok")
     exports = {
         f"{arm}.desired_state": commanded_state,
@@ -386,11 +383,11 @@ def MakeSafetyController(scenario: Scenario, models: ControllerModels | None = N
         "min_perceived_distance": summaries["measured"][1],
         "replan_request": safety.request_output,
         "plan_answer": replanner.answer_output,
-        "perceived_spheres": perceived,
         "measured_report": safety.measured_report_output,
         "commanded_report": safety.commanded_report_output,
     }
     if camera:
+        exports["perceived_spheres"] = perceived
         exports["point_cloud"] = perception.point_cloud_output
     for name, port in exports.items():
         builder.ExportOutput(port, name)

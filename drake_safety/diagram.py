@@ -65,8 +65,7 @@ CONTROLLER_EXPORTS = (
     "commanded_state", "planned_state", "commanded_acceleration", "mode", "virtual_forces",
     "status", "planner_state", "measured_summary", "planned_summary", "max_di_measured",
     "max_di_planned", "obstacle_di", "obstacle_region", "min_perceived_distance",
-    "replan_request", "plan_answer", "perceived_spheres", "measured_report",
-    "commanded_report")
+    "replan_request", "plan_answer", "measured_report", "commanded_report")
 #: Station outputs exported as they are (the ground truth, in simulation).
 STATION_EXPORTS = ("true_spheres", "human_positions", "query_object")
 
@@ -108,6 +107,9 @@ def MakeSafetySimulation(scenario: Scenario, meshcat=None, lcm=None) -> Diagram:
     state = station.GetOutputPort(f"{arm}.state_estimated")
 
     camera = scenario.perception.kind == "camera"
+    # what the safety planner reads: the camera perception's spheres, or the station's sensor's
+    perceived = (controller.GetOutputPort("perceived_spheres") if camera
+                 else near.GetOutputPort("people.spheres"))
     if meshcat is not None:
         humans = station.GetSubsystemByName("human_bodies")
         sf = scenario.safety
@@ -119,8 +121,7 @@ def MakeSafetySimulation(scenario: Scenario, meshcat=None, lcm=None) -> Diagram:
             threshold=sf.threshold, publish_period=scenario.visualization.publish_period,
             with_point_cloud=camera))
         vis.set_name("safety_visualizer")
-        builder.Connect(controller.GetOutputPort("perceived_spheres"),
-                        vis.GetInputPort("perceived_spheres"))
+        builder.Connect(perceived, vis.GetInputPort("perceived_spheres"))
         builder.Connect(controller.GetOutputPort("commanded_report"), vis.GetInputPort("report"))
         builder.Connect(controller.GetOutputPort("mode"), vis.GetInputPort("mode"))
         builder.Connect(state, vis.GetInputPort("state"))
@@ -129,6 +130,7 @@ def MakeSafetySimulation(scenario: Scenario, meshcat=None, lcm=None) -> Diagram:
                             vis.GetInputPort("point_cloud"))
 
     builder.ExportOutput(state, "measured_state")
+    builder.ExportOutput(perceived, "perceived_spheres")
     builder.ExportOutput(controller.GetOutputPort(f"{arm}.torque"), "effort")
     for name in CONTROLLER_EXPORTS + (("point_cloud",) if camera else ()):
         builder.ExportOutput(controller.GetOutputPort(name), name)

@@ -20,7 +20,7 @@ STATION_INPUTS = {f"{ARM}.desired_state", f"{ARM}.torque"}
 STATION_OUTPUTS = {f"{ARM}.state_estimated", f"{ARM}.state_commanded", f"{ARM}.status_ok",
                    "people.spheres",
                    "true_spheres", "human_positions", "query_object"}
-CONTROLLER_SUBSYSTEMS = {"perception", "replanner", "safety_planner", "planner_state_split",
+CONTROLLER_SUBSYSTEMS = {"replanner", "safety_planner", "planner_state_split",
                          "measured_summary_split", "planned_summary_split", "pid",
                          "feedforward", "torque_sum", "effort_limiter"}
 CONTROLLER_INPUTS = {f"{ARM}.state_estimated", "people.spheres", f"{ARM}.status_ok"}
@@ -28,16 +28,14 @@ PLANNER_OUTPUTS = {"commanded_state", "planned_state", "commanded_acceleration",
                    "virtual_forces", "status", "replan_request", "plan_answer",
                    "max_di_measured", "max_di_planned", "obstacle_di", "obstacle_region",
                    "planner_state", "measured_summary", "planned_summary",
-                   "min_perceived_distance", "perceived_spheres", "measured_report",
-                   "commanded_report"}
+                   "min_perceived_distance", "measured_report", "commanded_report"}
 CONTROLLER_OUTPUTS = PLANNER_OUTPUTS | {f"{ARM}.desired_state", f"{ARM}.torque",
                                        f"{ARM}.feedforward_torque"}
 EXPORTS = PLANNER_OUTPUTS | {"measured_state", "effort", "human_positions", "true_spheres",
-                             "query_object"}
+                             "query_object", "perceived_spheres"}
 
 #: (input system, input port) <- (output system, output port): the controller's wiring.
 CONTROLLER_WIRING = {
-    ("safety_planner", "obstacles"): ("perception", "y"),
     ("safety_planner", "answer"): ("replanner", "answer"),
     ("replanner", "request"): ("safety_planner", "request"),
     ("planner_state_split", "u0"): ("safety_planner", "planner_state"),
@@ -53,7 +51,7 @@ CONTROLLER_WIRING = {
 CONTROLLER_INPUT_WIRING = {
     f"{ARM}.state_estimated": {("safety_planner", "measured_state"),
                                ("pid", "estimated_state"), ("feedforward", "estimated_state")},
-    "people.spheres": {("perception", "u")},
+    "people.spheres": {("safety_planner", "obstacles")},  # no copy in between
     f"{ARM}.status_ok": {("safety_planner", "arm_status_ok")},
 }
 #: The station's exported inputs and what each feeds.
