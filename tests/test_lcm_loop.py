@@ -12,7 +12,7 @@ import pytest
 from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.lcm import LcmInterfaceSystem
+from pydrake.systems.lcm import LcmInterfaceSystem, LcmSubscriberSystem
 
 from drake_safety.controller import MakeControllerModels, MakeSafetyController
 from drake_safety.core.spheres import SphereSet
@@ -69,10 +69,12 @@ class _Controller:
         for i in range(self.station.num_input_ports()):
             name = self.station.get_input_port(i).get_name()
             builder.Connect(self.controller.GetOutputPort(name), self.station.get_input_port(i))
+        # the commands as the arm would receive them (an LcmSubscriberSystem in the diagram:
+        # a raw DrakeLcm.Subscribe callback run inside AdvanceTo crashes newer pydrake)
+        self.monitor = builder.AddSystem(LcmSubscriberSystem.Make(
+            self.hw.command_channel, drake.lcmt_iiwa_command, interface))
         self.simulator = Simulator(builder.Build())
         self.commands = []
-        self.lcm.Subscribe(self.hw.command_channel, lambda data: self.commands.append(
-            drake.lcmt_iiwa_command.decode(data)))
         self.q = np.asarray(self.scenario.robot.initial_q, float)
         self.spheres = SphereSet(np.array([[2.0, 0.0, 0.5]]), np.array([0.2]),
                                  np.zeros((1, 3)), np.array([0]))
@@ -94,6 +96,11 @@ class _Controller:
     def step_to(self, t, **kw):
         self.publish(t, **kw)
         self.simulator.AdvanceTo(t)
+        self.lcm.HandleSubscriptions(0)  # the command published at the end of this step
+        msg = self.monitor.get_output_port().Eval(
+            self.monitor.GetMyContextFromRoot(self.simulator.get_context()))
+        if msg.num_joints and (not self.commands or msg.utime != self.commands[-1].utime):
+            self.commands.append(msg)
 
     def out(self, name):
         return self.controller.GetOutputPort(name).Eval(

@@ -142,12 +142,18 @@ def _undecodable_status(error: str):
     return msg
 
 
-def TolerantSubscriber(channel: str, lcm_type, lcm) -> LcmSubscriberSystem:
+def TolerantSubscriber(channel: str, lcm_type, lcm,
+                       wait_for_first_message_s: float = 0.0) -> LcmSubscriberSystem:
     """An ``LcmSubscriberSystem`` of the Python ``lcm_type`` (``lcmt_point_cloud`` or
-    ``lcmt_iiwa_status``) on which undecodable bytes are a malformed message, not a crash."""
+    ``lcmt_iiwa_status``) on which undecodable bytes are a malformed message, not a crash.
+    ``wait_for_first_message_s`` > 0: its initialization waits that long for a message and
+    raises RuntimeError ("Timed out without receiving any message on channel ...") without
+    one (Drake's ``wait_for_message_on_initialization_timeout``)."""
     malformed = {drake.lcmt_point_cloud: _undecodable_point_cloud,
                  drake.lcmt_iiwa_status: _undecodable_status}[lcm_type]
-    return LcmSubscriberSystem(channel, _TolerantSerializer(lcm_type, malformed), lcm)
+    return LcmSubscriberSystem(channel, _TolerantSerializer(lcm_type, malformed), lcm,
+                               wait_for_message_on_initialization_timeout=float(
+                                   wait_for_first_message_s))
 
 
 class SpheresToLcm(LeafSystem):
@@ -467,7 +473,7 @@ def AddArmLcmController(builder, lcm, num_joints: int, status_channel: str = STA
                         command_channel: str = COMMAND_CHANNEL,
                         control_period: float = kIiwaLcmStatusPeriod, *,
                         control_mode: str | IiwaControlMode = "position_and_torque",
-                        name: str = "arm") -> dict:
+                        name: str = "arm", wait_for_first_status_s: float = 0.0) -> dict:
     """The controller's side of the arm on LCM: status in, command out.
 
     Adds (systems named ``{name}_...``): an ``LcmSubscriberSystem`` on ``status_channel``
@@ -514,7 +520,8 @@ def AddArmLcmController(builder, lcm, num_joints: int, status_channel: str = STA
     n = int(num_joints)
     subscriber = builder.AddNamedSystem(
         f"{name}_status_subscriber",
-        TolerantSubscriber(status_channel, drake.lcmt_iiwa_status, lcm))
+        TolerantSubscriber(status_channel, drake.lcmt_iiwa_status, lcm,
+                           wait_for_first_status_s))
     gate = builder.AddNamedSystem(f"{name}_status_gate", IiwaStatusGate(n, control_period))
     receiver = builder.AddNamedSystem(f"{name}_status_receiver", IiwaStatusReceiver(n))
     builder.Connect(subscriber.get_output_port(), gate.get_input_port())

@@ -13,11 +13,7 @@ not whether anything was touched.
 
 from __future__ import annotations
 
-import time
-
-import drake
 import numpy as np
-from pydrake.lcm import DrakeLcm
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.lcm import LcmInterfaceSystem
@@ -61,30 +57,6 @@ def RunStation(scenario: Scenario, url: str | None = None, duration: float | Non
     return channels
 
 
-def WaitForArmStatus(lcm: DrakeLcm, channel: str, timeout_s: float) -> drake.lcmt_iiwa_status:
-    """The first ``lcmt_iiwa_status`` on ``channel`` (wall clock).
-
-    Raises:
-        NoArmStatusError: none within ``timeout_s``.
-    """
-    received, waiting = [], [True]
-
-    def keep(data):  # DrakeLcm has no unsubscribe: the handler stops keeping instead
-        if waiting[0]:
-            received.append(data)
-    lcm.Subscribe(channel, keep)
-    deadline = time.monotonic() + timeout_s
-    while not received:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            raise NoArmStatusError(
-                f"no lcmt_iiwa_status on channel {channel!r} after {timeout_s:g} s: is the "
-                "arm's driver (or `drake-safety station`) running on the same LCM URL?")
-        lcm.HandleSubscriptions(int(min(left, 0.1) * 1000) + 1)
-    waiting[0] = False
-    return drake.lcmt_iiwa_status.decode(received[0])
-
-
 def RunController(scenario: Scenario, url: str | None = None, duration: float | None = None,
                   realtime_rate: float = 1.0, out=print) -> dict:
     """``drake-safety run --hardware``: the controller against the hardware station on the
@@ -104,7 +76,8 @@ def RunController(scenario: Scenario, url: str | None = None, duration: float | 
     models = MakeControllerModels(scenario)
     builder = DiagramBuilder()
     interface = builder.AddNamedSystem("lcm", LcmInterfaceSystem(lcm))
-    station = builder.AddSystem(MakeHardwareStation(scenario, interface))
+    station = builder.AddSystem(MakeHardwareStation(scenario, interface,
+                                                    wait_for_first_status=True))
     controller = builder.AddSystem(MakeSafetyController(scenario, models))
     for i in range(controller.num_input_ports()):
         name = controller.get_input_port(i).get_name()
@@ -122,8 +95,15 @@ def RunController(scenario: Scenario, url: str | None = None, duration: float | 
     simulator = Simulator(builder.Build())
     simulator.set_target_realtime_rate(realtime_rate)
     hw = scenario.hardware
-    WaitForArmStatus(lcm, hw.status_channel, hw.first_message_timeout_s)
-    InitializeWithFirstStatus(simulator)
+    try:  # the status subscriber's initialization waits for the arm's first status
+        InitializeWithFirstStatus(simulator)
+    except RuntimeError as e:
+        if "Timed out without receiving any message" not in str(e):
+            raise
+        raise NoArmStatusError(
+            f"no lcmt_iiwa_status on channel {hw.status_channel!r} after "
+            f"{hw.first_message_timeout_s:g} s: is the arm's driver (or `drake-safety "
+            "station`) running on the same LCM URL?") from None
     T = scenario.simulation.duration_s if duration is None else float(duration)
     simulator.AdvanceTo(T)
     context = simulator.get_context()

@@ -96,13 +96,18 @@ def _check_kind(scenario: Scenario) -> None:
             f"{scenario.hardware.spheres_channel!r}); run the camera kind in simulation")
 
 
-def MakeHardwareStation(scenario: Scenario, lcm=None) -> Diagram:
+def MakeHardwareStation(scenario: Scenario, lcm=None, wait_for_first_status: bool = False,
+                        ) -> Diagram:
     """The station's ports (station.py) backed by LCM (module docstring).
 
     Args:
         lcm: a ``DrakeLcmInterface`` to use (an ``LcmInterfaceSystem`` of an enclosing diagram
             dispatches its messages; a bare ``DrakeLcm`` gets one inside this diagram), or
             None for ``ScenarioLcm(scenario)``.
+        wait_for_first_status: the diagram's initialization waits (wall clock, at most
+            ``hardware.first_message_timeout_s``) for the arm's first status, and raises
+            RuntimeError without one (a real arm; in one process the loop primes itself,
+            ``StartLcmLoop``).
 
     Raises:
         ScenarioError: the camera perception kind (not over LCM yet), or the scenario does not
@@ -116,8 +121,10 @@ def MakeHardwareStation(scenario: Scenario, lcm=None) -> Diagram:
         lcm = builder.AddNamedSystem("lcm", LcmInterfaceSystem(
             ScenarioLcm(scenario) if lcm is None else lcm))
     dt = scenario.simulation.control_period
-    ports = AddArmLcmController(builder, lcm, n, hw.status_channel, hw.command_channel, dt,
-                                control_mode=hw.control_mode, name=arm)
+    ports = AddArmLcmController(
+        builder, lcm, n, hw.status_channel, hw.command_channel, dt, control_mode=hw.control_mode,
+        name=arm, wait_for_first_status_s=hw.first_message_timeout_s if wait_for_first_status
+        else 0.0)
     watchdog = builder.AddNamedSystem("watchdog", ArmStatusWatchdog(
         n, dt, hw.status_max_age_s, hw.first_message_timeout_s, channel=hw.status_channel))
     builder.Connect(ports["status_message"], watchdog.status_input)
@@ -277,8 +284,8 @@ def StartLcmLoop(simulator, lcm) -> None:
 
 
 def InitializeWithFirstStatus(simulator) -> None:
-    """Initializes a controller whose first status (and spheres) were already received
-    (``WaitForArmStatus``): twice, since what reads a subscriber initializes one round after
-    the subscriber stores the message (``StartLcmLoop``)."""
+    """Initializes a controller against an arm on LCM: twice, since what reads a subscriber
+    initializes one round after the subscriber stores its first message (``StartLcmLoop``);
+    with ``MakeHardwareStation(wait_for_first_status=True)`` the first round waits for it."""
     simulator.Initialize()
     simulator.Initialize()
