@@ -73,12 +73,7 @@ from drake_safety.systems.camera_perception import MakeCameraPerception
 from drake_safety.systems.depth_camera_sensor import CameraPortNames
 from drake_safety.systems.replanner import Replanner
 from drake_safety.systems.safety_planner import SafetyPlanner
-from drake_safety.world import (
-    AddWorld,
-    CheckOnlyArmMoves,
-    MakeControllerPlant,
-    WorldError,
-)
+from drake_safety.world import AddFinalizedWorld, MakeControllerPlant, WorldError
 
 
 def LoadArmSpheres(scenario: Scenario, where: str) -> RobotSpheres:
@@ -204,10 +199,7 @@ def MakeControllerModels(scenario: Scenario) -> ControllerModels:
     builder = DiagramBuilder()  # only to own the parse's SceneGraph; never built
     world, scene_graph = AddMultibodyPlantSceneGraph(builder, scenario.simulation.time_step)
     try:
-        arm = AddWorld(world, scenario.robot.model_url, scenario.directives,
-                       scenario.robot.model_name)
-        world.Finalize()
-        CheckOnlyArmMoves(world, arm)
+        arm = AddFinalizedWorld(world, scenario.robot, scenario.directives)
         plant = MakeControllerPlant(
             world, arm, scenario.robot.controller_model_url or scenario.robot.model_url)
     except WorldError as e:

@@ -97,13 +97,7 @@ def MakeSafetySimulation(scenario: Scenario, meshcat=None, lcm=None) -> Diagram:
         interface = builder.AddNamedSystem("lcm", LcmInterfaceSystem(lcm))
         AddStationLcmServer(builder, station, scenario, interface)
         near = builder.AddSystem(MakeHardwareStation(scenario, interface))
-    # by name: every controller input from the station's output of that name, and back
-    for i in range(controller.num_input_ports()):
-        name = controller.get_input_port(i).get_name()
-        builder.Connect(near.GetOutputPort(name), controller.get_input_port(i))
-    for i in range(near.num_input_ports()):
-        name = near.get_input_port(i).get_name()
-        builder.Connect(controller.GetOutputPort(name), near.get_input_port(i))
+    ConnectByPortName(builder, station=near, controller=controller)
     state = station.GetOutputPort(f"{arm}.state_estimated")
 
     camera = scenario.perception.kind == "camera"
@@ -139,6 +133,18 @@ def MakeSafetySimulation(scenario: Scenario, meshcat=None, lcm=None) -> Diagram:
     diagram = builder.Build()
     diagram.set_name(f"safety_simulation[{scenario.name}]")
     return diagram
+
+
+def ConnectByPortName(builder: DiagramBuilder, station, controller) -> None:
+    """Every controller input from the station's output of that name, and every station
+    input from the controller's output of that name (station.py, controller.py: the ports
+    are named alike on both sides, in simulation and on hardware)."""
+    for i in range(controller.num_input_ports()):
+        name = controller.get_input_port(i).get_name()
+        builder.Connect(station.GetOutputPort(name), controller.get_input_port(i))
+    for i in range(station.num_input_ports()):
+        name = station.get_input_port(i).get_name()
+        builder.Connect(controller.GetOutputPort(name), station.get_input_port(i))
 
 
 #: The name the whole closed loop had before the station/controller split.

@@ -42,7 +42,7 @@ from drake_safety.scenario import Scenario, ScenarioError, ScenarioSource, Valid
 from drake_safety.systems.depth_camera_sensor import AddCameraSensors
 from drake_safety.systems.human_bodies import HumanBodies
 from drake_safety.systems.sphere_perception import SpherePerception
-from drake_safety.world import AddWorld, CheckOnlyArmMoves, WorldError
+from drake_safety.world import AddFinalizedWorld, WorldError
 
 
 def MakeSafetyStation(scenario: Scenario, meshcat=None, hardware: bool = False,
@@ -64,10 +64,7 @@ def MakeSafetyStation(scenario: Scenario, meshcat=None, hardware: bool = False,
     where = ScenarioSource(scenario)
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, scenario.simulation.time_step)
     try:
-        arm = AddWorld(plant, scenario.robot.model_url, scenario.directives,
-                       scenario.robot.model_name)
-        plant.Finalize()
-        CheckOnlyArmMoves(plant, arm)
+        arm = AddFinalizedWorld(plant, scenario.robot, scenario.directives)
     except WorldError as e:
         raise ScenarioError(f"{where}: {e}") from None
     n = plant.num_velocities(arm)

@@ -156,6 +156,20 @@ def AddWorld(plant: MultibodyPlant, robot_url: str, directives, model_name: str 
     return arm
 
 
+def AddFinalizedWorld(plant: MultibodyPlant, robot, directives):
+    """``AddWorld`` with ``robot`` (a ``RobotConfig``: ``model_url``, ``model_name``), then
+    ``plant.Finalize()`` and ``CheckOnlyArmMoves``: the world of a scenario, as the station
+    simulates it and the controller models it. Returns the arm's model instance.
+
+    Raises:
+        WorldError: as AddWorld and CheckOnlyArmMoves.
+    """
+    arm = AddWorld(plant, robot.model_url, directives, robot.model_name)
+    plant.Finalize()
+    CheckOnlyArmMoves(plant, arm)
+    return arm
+
+
 def CheckOnlyArmMoves(plant: MultibodyPlant, arm) -> None:
     """Raises WorldError unless every position and velocity of the finalized world is the
     arm's (other models must be welded)."""

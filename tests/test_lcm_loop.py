@@ -16,6 +16,7 @@ from pydrake.systems.lcm import LcmInterfaceSystem, LcmSubscriberSystem
 
 from drake_safety.controller import MakeControllerModels, MakeSafetyController
 from drake_safety.core.spheres import SphereSet
+from drake_safety.diagram import ConnectByPortName
 from drake_safety.hardware.processes import NoArmStatusError, RunController
 from drake_safety.hardware.sphere_messages import EncodeSpheres
 from drake_safety.hardware.stations import InitializeWithFirstStatus, MakeHardwareStation
@@ -63,12 +64,7 @@ class _Controller:
         interface = builder.AddNamedSystem("lcm", LcmInterfaceSystem(self.lcm))
         self.station = builder.AddSystem(MakeHardwareStation(self.scenario, interface))
         self.controller = builder.AddSystem(MakeSafetyController(self.scenario))
-        for i in range(self.controller.num_input_ports()):
-            name = self.controller.get_input_port(i).get_name()
-            builder.Connect(self.station.GetOutputPort(name), self.controller.get_input_port(i))
-        for i in range(self.station.num_input_ports()):
-            name = self.station.get_input_port(i).get_name()
-            builder.Connect(self.controller.GetOutputPort(name), self.station.get_input_port(i))
+        ConnectByPortName(builder, station=self.station, controller=self.controller)
         # the commands as the arm would receive them (an LcmSubscriberSystem in the diagram:
         # a raw DrakeLcm.Subscribe callback run inside AdvanceTo crashes newer pydrake)
         self.monitor = builder.AddSystem(LcmSubscriberSystem.Make(

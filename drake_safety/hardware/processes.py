@@ -62,6 +62,7 @@ def RunController(scenario: Scenario, url: str | None = None, duration: float | 
     """``drake-safety run --hardware``: the controller against the hardware station on the
     scenario's channels (module docstring). Returns the controller's summary."""
     from drake_safety.controller import MakeControllerModels, MakeSafetyController
+    from drake_safety.diagram import ConnectByPortName
     from drake_safety.hardware.stations import (
         FormatChannels,
         HardwareChannels,
@@ -79,12 +80,7 @@ def RunController(scenario: Scenario, url: str | None = None, duration: float | 
     station = builder.AddSystem(MakeHardwareStation(scenario, interface,
                                                     wait_for_first_status=True))
     controller = builder.AddSystem(MakeSafetyController(scenario, models))
-    for i in range(controller.num_input_ports()):
-        name = controller.get_input_port(i).get_name()
-        builder.Connect(station.GetOutputPort(name), controller.get_input_port(i))
-    for i in range(station.num_input_ports()):
-        name = station.get_input_port(i).get_name()
-        builder.Connect(controller.GetOutputPort(name), station.get_input_port(i))
+    ConnectByPortName(builder, station=station, controller=controller)
     dt = scenario.simulation.control_period
     arm = models.arm
     logged = {"measured_state": station.GetOutputPort(f"{arm}.state_estimated"),
